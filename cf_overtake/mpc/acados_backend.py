@@ -1,0 +1,302 @@
+"""The real-time solver: acados SQP-RTI with partial-condensing HPIPM on the same OCP.
+
+The model stays in CasADi (the very RK4 of :mod:`cf_overtake.dynamics`, given to acados
+as a discrete dynamics expression). acados generates C code for the problem and
+compiles it; that happens once per problem (config + parameters + this code), into a
+cache folder (``$CF_OVERTAKE_CACHE`` or ``~/.cache/cf_overtake``), guarded by a file
+lock so parallel workers build it only once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import io
+import json
+import logging
+import os
+import time
+from ctypes import POINTER, c_char_p, c_double, c_int, c_void_p
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cf_overtake.dynamics import NU, NX, POS, rk4_step
+from cf_overtake.mpc.acados_env import acados_install_dir, acados_template
+from cf_overtake.mpc.problem import SOFT_STATE_IDX, ProblemData
+from cf_overtake.mpc.solution import BackendSolution
+
+__all__ = ["AcadosRtiBackend", "cache_root"]
+
+log = logging.getLogger(__name__)
+
+_H_UPPER_M2 = 100.0
+"""Upper bound of the squared obstacle distance (m^2): inactive (|p| <= 1.5 m keeps the
+distance below ~5.2 m), but small, since a huge bound ruins HPIPM's conditioning
+(measured: 1e9 made every QP hit its iteration cap)."""
+
+_STAGE0_OFFSET_M = np.array([0.0, 0.0, 1.0])
+"""Stage 0's obstacle parameter is the current position plus this: stage 0 is fixed by
+(3) and carries no keep-out constraint (this acados applies path constraints there), so
+its constraint is placed where it is satisfied and inactive (distance^2 = 1 m^2)."""
+
+_SOURCES = ("dynamics.py", "quaternion.py", "mpc/acados_backend.py", "mpc/problem.py")
+
+
+def cache_root() -> Path:
+    """Folder for generated solvers: ``$CF_OVERTAKE_CACHE`` or ``~/.cache/cf_overtake``."""
+    root = os.environ.get("CF_OVERTAKE_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "cf_overtake"
+
+
+def _problem_key(problem: ProblemData) -> str:
+    """Hash of everything the generated code depends on."""
+    pkg = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    h.update(json.dumps(problem.config.to_dict(), sort_keys=True).encode())
+    h.update(repr(problem.params).encode())
+    h.update(str(acados_install_dir()).encode())
+    for name in _SOURCES:
+        h.update((pkg / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
+    """The AcadosOcp of the problem in :mod:`cf_overtake.mpc.problem`."""
+    at = acados_template()
+    cfg, N = problem.config, problem.N
+    ocp = at.AcadosOcp()
+
+    # ---- model: x = zeta, u = scaled rotor-speed deviation, p = obstacle position
+    x = ca.SX.sym("zeta", NX)
+    du = ca.SX.sym("du", NU)
+    obstacle = ca.SX.sym("obstacle", 3)
+    F = rk4_step(problem.params, cfg.dt_s)
+    model = at.AcadosModel()
+    model.name = "cf_overtake"
+    model.x, model.u, model.p = x, du, obstacle
+    model.disc_dyn_expr = F(x, problem.hover_rpm + problem.scale_rpm * du)
+    if cfg.obstacle_avoidance:
+        dist2 = ca.sumsqr(x[POS] - obstacle)
+        model.con_h_expr = dist2
+        model.con_h_expr_e = dist2
+    ocp.model = model
+    ocp.parameter_values = _STAGE0_OFFSET_M.copy()
+
+    # ---- objective: linear least squares on (zeta - zeta_trg, du), terminal Q_N
+    ny = NX + NU
+    ocp.cost.cost_type = "LINEAR_LS"
+    ocp.cost.cost_type_e = "LINEAR_LS"
+    ocp.cost.Vx = np.vstack([np.eye(NX), np.zeros((NU, NX))])
+    ocp.cost.Vu = np.vstack([np.zeros((NX, NU)), np.eye(NU)])
+    ocp.cost.W = np.block(
+        [[problem.Q, np.zeros((NX, NU))], [np.zeros((NU, NX)), problem.R]]
+    )
+    ocp.cost.yref = np.zeros(ny)
+    ocp.cost.Vx_e = np.eye(NX)
+    ocp.cost.W_e = problem.Q_terminal
+    ocp.cost.yref_e = np.zeros(NX)
+
+    # ---- constraints: x0 (3), control bounds (7), hard positions and soft v/omega (6)
+    con = ocp.constraints
+    con.x0 = np.zeros(NX)
+    con.idxbu = np.arange(NU)
+    con.lbu, con.ubu = problem.du_min, problem.du_max
+    idxbx = np.r_[np.arange(NX)[POS], SOFT_STATE_IDX]
+    xmax = np.r_[np.full(3, problem.position_max), problem.soft_bound]
+    n_soft = len(SOFT_STATE_IDX)
+    for suffix in ("", "_e"):
+        setattr(con, "idxbx" + suffix, idxbx)
+        setattr(con, "lbx" + suffix, -xmax)
+        setattr(con, "ubx" + suffix, xmax)
+        setattr(con, "idxsbx" + suffix, np.arange(3, 3 + n_soft))
+        for side in ("l", "u"):
+            setattr(ocp.cost, f"z{side}{suffix}", np.full(n_soft, cfg.slack_l1))
+            setattr(ocp.cost, f"Z{side}{suffix}", np.full(n_soft, cfg.slack_l2))
+        if cfg.obstacle_avoidance:
+            setattr(con, "lh" + suffix, np.array([problem.keepout_radius_m**2]))
+            setattr(con, "uh" + suffix, np.array([_H_UPPER_M2]))
+
+    # ---- solver: one SQP iteration per control step on a partially condensed QP
+    opts = ocp.solver_options
+    ocp.dims.N = N
+    opts.tf = N * cfg.dt_s
+    opts.integrator_type = "DISCRETE"
+    opts.nlp_solver_type = "SQP_RTI"
+    opts.hessian_approx = "GAUSS_NEWTON"
+    opts.qp_solver = "PARTIAL_CONDENSING_HPIPM"
+    opts.qp_solver_cond_N = max(1, N // 4)
+    opts.qp_solver_iter_max = 100
+    opts.qp_solver_warm_start = 1
+    # Measured on the closed-loop cases (see scripts/benchmark.py): SPEED_ABS with a
+    # 1e-5 QP tolerance halves the QP time of the default BALANCE mode, same plans.
+    opts.hpipm_mode = "SPEED_ABS"
+    opts.qp_tol = 1e-5
+    opts.print_level = 0
+    ocp.code_export_directory = str(export_dir / "c_generated_code")
+    return ocp
+
+
+class _FastIO:
+    """Direct ctypes access to the solver's in/out structures.
+
+    ``AcadosOcpSolver.set/get`` re-declare ctypes signatures and query dimensions on
+    every call (~10 us each; ~100 calls per step cost more than the solve itself), so
+    the few C entry points the hot path needs are bound once here.
+    """
+
+    def __init__(self, solver: Any, n_stages: int) -> None:
+        lib = solver.shared_lib
+        self._cfg, self._dims = solver.nlp_config, solver.nlp_dims
+        self._in, self._out, self._capsule = solver.nlp_in, solver.nlp_out, solver.capsule
+        args6 = [c_void_p, c_void_p, c_void_p, c_int, c_char_p, c_void_p]
+        self._out_set = lib.ocp_nlp_out_set
+        self._out_get = lib.ocp_nlp_out_get
+        self._cost_set = lib.ocp_nlp_cost_model_set
+        self._con_set = lib.ocp_nlp_constraints_model_set
+        for fn in (self._out_set, self._out_get, self._cost_set, self._con_set):
+            fn.argtypes = args6
+        self._params = getattr(lib, f"{solver.model_name}_acados_update_params")
+        self._params.argtypes = [c_void_p, c_int, POINTER(c_double), c_int]
+        self._params.restype = c_int
+        self.n_stages = n_stages
+
+    @staticmethod
+    def _ptr(a: np.ndarray) -> c_void_p:
+        return c_void_p(a.ctypes.data)
+
+    def set_out(self, stage: int, field: bytes, value: np.ndarray) -> None:
+        """Initial guess of x or u at a stage (value float64, contiguous)."""
+        self._out_set(self._cfg, self._dims, self._out, stage, field, self._ptr(value))
+
+    def get_out(self, stage: int, field: bytes, into: np.ndarray) -> None:
+        """Copy x or u of a stage into a preallocated float64 array."""
+        self._out_get(self._cfg, self._dims, self._out, stage, field, self._ptr(into))
+
+    def set_cost(self, stage: int, field: bytes, value: np.ndarray) -> None:
+        """Cost data (e.g. b"yref") of a stage."""
+        self._cost_set(self._cfg, self._dims, self._in, stage, field, self._ptr(value))
+
+    def set_constraint(self, stage: int, field: bytes, value: np.ndarray) -> None:
+        """Constraint data (e.g. b"lbx") of a stage."""
+        self._con_set(self._cfg, self._dims, self._in, stage, field, self._ptr(value))
+
+    def set_params(self, stage: int, value: np.ndarray) -> None:
+        """Model parameters (the obstacle position) of a stage."""
+        status = self._params(
+            self._capsule, stage, value.ctypes.data_as(POINTER(c_double)), value.shape[0]
+        )
+        if status != 0:
+            raise RuntimeError(f"acados rejected the parameters of stage {stage}")
+
+
+class AcadosRtiBackend:
+    """One real-time iteration per solve (``rti_warmup_iterations`` after a reset)."""
+
+    def __init__(self, problem: ProblemData) -> None:
+        self.problem = problem
+        self._solver = self._load_or_build(problem)
+        self._io = _FastIO(self._solver, problem.N + 1)
+        self._first = True
+        self._yref_target: np.ndarray | None = None
+        N = problem.N
+        self._X = np.zeros((N + 1, NX))
+        self._U = np.zeros((N, NU))
+
+    @staticmethod
+    def _load_or_build(problem: ProblemData) -> Any:
+        at = acados_template()
+        folder = cache_root() / "acados" / _problem_key(problem)
+        folder.mkdir(parents=True, exist_ok=True)
+        json_file = folder / "acados_ocp.json"
+        done = folder / "BUILT"
+        with open(folder / ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            cwd = os.getcwd()
+            try:
+                os.chdir(folder)  # acados writes a few files into the working directory
+                built = done.is_file()
+                if not built:
+                    log.warning(
+                        "Building the acados MPC solver (first use of this configuration, "
+                        "~5-20 s) into %s",
+                        folder,
+                    )
+                t0 = time.perf_counter()
+                ocp = _build_ocp(problem, folder)
+                with contextlib.redirect_stdout(io.StringIO()):
+                    solver = at.AcadosOcpSolver(
+                        ocp,
+                        json_file=str(json_file),
+                        generate=not built,
+                        build=not built,
+                        verbose=False,
+                    )
+                if not built:
+                    done.write_text(f"{time.perf_counter() - t0:.1f} s\n")
+            finally:
+                os.chdir(cwd)
+        return solver
+
+    def reset(self) -> None:
+        """The next solve starts cold (warm-up iterations)."""
+        self._first = True
+
+    def _set_target(self, x_trg: np.ndarray) -> None:
+        """yref of every stage; only when the target changed."""
+        if self._yref_target is not None and np.array_equal(self._yref_target, x_trg):
+            return
+        yref = np.ascontiguousarray(np.r_[x_trg, np.zeros(NU)])
+        yref_e = np.ascontiguousarray(x_trg, dtype=float)
+        for k in range(self.problem.N):
+            self._io.set_cost(k, b"yref", yref)
+        self._io.set_cost(self.problem.N, b"yref", yref_e)
+        self._yref_target = yref_e.copy()
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        x_trg: np.ndarray,
+        obstacle: np.ndarray,
+        x_guess: np.ndarray,
+        du_guess: np.ndarray,
+    ) -> BackendSolution:
+        """One RTI step (preparation + feedback) from the given initial guess."""
+        io, N = self._io, self.problem.N
+        self._set_target(x_trg)
+        x_guess = np.ascontiguousarray(x_guess, dtype=float)
+        du_guess = np.ascontiguousarray(du_guess, dtype=float)
+        obstacle = np.array(obstacle, dtype=float)  # a contiguous copy we may edit
+        obstacle[0] = x0[POS] + _STAGE0_OFFSET_M
+        for k in range(N):
+            io.set_out(k, b"x", x_guess[k])
+            io.set_out(k, b"u", du_guess[k])
+            io.set_params(k, obstacle[k])
+        io.set_out(N, b"x", x_guess[N])
+        io.set_params(N, obstacle[N])
+        x0c = np.ascontiguousarray(x0, dtype=float)
+        io.set_constraint(0, b"lbx", x0c)
+        io.set_constraint(0, b"ubx", x0c)
+        n_iter = self.problem.config.rti_warmup_iterations if self._first else 1
+        status = 0
+        for _ in range(n_iter):
+            status = self._solver.solve()
+            if status not in (0, 2):
+                break
+        self._first = False
+        X, U = self._X, self._U
+        for k in range(N):
+            io.get_out(k, b"x", X[k])
+            io.get_out(k, b"u", U[k])
+        io.get_out(N, b"x", X[N])
+        ok = status in (0, 2) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
+        return BackendSolution(
+            success=ok,
+            states=X.copy(),
+            du=U.copy(),
+            iterations=n_iter,
+            message=f"acados status {status}",
+        )

@@ -1,0 +1,154 @@
+"""MPC configuration: horizon, weights, bounds, solver. Task config only; the physics
+comes from :class:`cf_overtake.params.CrazyflieParams`.
+
+The report's weights (section III) are kept as printed:
+
+    Q = diag(120, 100, 100, 1e-3, 1e-3, 1e-3, 1, 1, 1, 1, 1e-5, 1e-5, 1e-5)
+    R = diag(0.8, 0.8, 0.8, 0.8)
+
+**How R is read.** Taken on raw RPM deviations, R = 0.8 costs 0.8 * (1000 RPM)^2 = 8e5
+for a 1000 RPM change, which dwarfs Q (a 1 m position error costs ~100): the drone
+barely moves (FACTS.md §1). We read R per *kRPM*: the control inside the solver is
+``du = (Omega - hover_rpm) / control_scale_rpm`` with ``control_scale_rpm = 1000``, so
+R applies to ``du``. That reading is this one parameter; set it to 1 for the literal one.
+
+**What we add to the report's OCP, and why.**
+
+- A terminal cost ``terminal_weight * Q`` on zeta_N: without it N = 10 oscillates
+  9-15 cm around the target (FACTS.md §4).
+- The velocity and rate bounds are soft (L1 + L2 slack penalties): hard, they make the
+  end of the horizon infeasible (three integrations from the rotor speeds) and the
+  RTI's QPs fail. The obstacle keep-out stays hard; positions stay hard.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MPCConfig", "SolverName", "REPORT_Q", "REPORT_R"]
+
+REPORT_Q: tuple[float, ...] = (
+    120.0, 100.0, 100.0,
+    1e-3, 1e-3, 1e-3, 1.0,
+    1.0, 1.0, 1.0,
+    1e-5, 1e-5, 1e-5,
+)  # fmt: skip
+"""State weights of cost (1), as printed in the report (order of zeta)."""
+
+REPORT_R: tuple[float, ...] = (0.8, 0.8, 0.8, 0.8)
+"""Control weights of cost (1), as printed, read per control_scale_rpm^2."""
+
+
+class SolverName(StrEnum):
+    """Available OCP solvers."""
+
+    IPOPT_SEED = "ipopt-seed"
+    """The report's method: the NLP rebuilt with CasADi's Opti and solved by IPOPT each step."""
+    IPOPT = "ipopt"
+    """The same NLP built once as an IPOPT nlpsol, warm-started (a converged reference)."""
+    ACADOS_RTI = "acados-rti"
+    """acados SQP real-time iteration with partial-condensing HPIPM (the real-time solver)."""
+
+    @classmethod
+    def parse(cls, name: str | SolverName) -> SolverName:
+        """The solver called name; ValueError listing the available ones otherwise."""
+        try:
+            return cls(name)
+        except ValueError:
+            raise ValueError(
+                f"unknown MPC solver {name!r}; available: {[s.value for s in cls]}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Everything that defines the OCP and how it is solved.
+
+    :param horizon: number of shooting intervals N (-).
+    :param dt_s: shooting interval tau_s (s).
+    :param q_diag: state weights Q (13,), see module docstring.
+    :param r_diag: control weights R (4,) per control_scale_rpm^2.
+    :param control_scale_rpm: unit of the solver's control deviation from hover (RPM).
+    :param terminal_weight: Q_N = terminal_weight * Q on the last state (-); 0 = report.
+    :param obstacle_avoidance: impose the keep-out constraint (5).
+    :param safety_margin_m: added to params.safety_radius_m in the constraint (m).
+    :param slack_l1: L1 penalty on velocity / rate bound violations (per unit).
+    :param slack_l2: L2 penalty on velocity / rate bound violations (per unit^2).
+    :param solver: one of :class:`SolverName`.
+    :param ipopt_max_iter: iteration cap for the IPOPT solvers (-).
+    :param rti_warmup_iterations: RTI iterations on the first solve after a reset (-).
+    :param max_plan_reuse: how many steps a shifted plan may stand in for failed solves (-).
+    """
+
+    horizon: int = 20
+    dt_s: float = 0.02
+    q_diag: tuple[float, ...] = REPORT_Q
+    r_diag: tuple[float, ...] = REPORT_R
+    control_scale_rpm: float = 1000.0
+    terminal_weight: float = 10.0
+    obstacle_avoidance: bool = True
+    safety_margin_m: float = 0.0
+    slack_l1: float = 1e4
+    slack_l2: float = 1e4
+    solver: str = SolverName.ACADOS_RTI.value
+    ipopt_max_iter: int = 200
+    rti_warmup_iterations: int = 10
+    max_plan_reuse: int = 5
+
+    def __post_init__(self) -> None:
+        SolverName.parse(self.solver)
+        if not (isinstance(self.horizon, int) and self.horizon >= 1):
+            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise ValueError(f"dt_s must be a positive time in seconds, got {self.dt_s!r}")
+        if len(self.q_diag) != 13 or len(self.r_diag) != 4:
+            raise ValueError(
+                f"q_diag needs 13 weights and r_diag 4, got {len(self.q_diag)} and "
+                f"{len(self.r_diag)}"
+            )
+        weights = (*self.q_diag, *self.r_diag, self.terminal_weight, self.slack_l1, self.slack_l2)
+        if any(not math.isfinite(w) or w < 0 for w in weights):
+            raise ValueError("MPC weights must be finite and non-negative")
+        if any(w <= 0 for w in self.r_diag):
+            raise ValueError("r_diag must be positive (R is positive definite)")
+
+    def with_(self, **changes: Any) -> MPCConfig:
+        """A copy with some fields changed (validated)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (TOML/JSON friendly)."""
+        d = asdict(self)
+        d["q_diag"] = list(self.q_diag)
+        d["r_diag"] = list(self.r_diag)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MPCConfig:
+        """Build from a dict; unknown keys raise a ValueError listing the valid ones."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown MPC setting(s) {sorted(unknown)}; valid: {sorted(names)}")
+        d = dict(d)
+        for key in ("q_diag", "r_diag"):
+            if key in d:
+                d[key] = tuple(float(x) for x in d[key])
+        return cls(**d)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, table: str = "mpc") -> MPCConfig:
+        """Read the ``[table]`` of a TOML file (e.g. ``agents/mpc_expert.toml``)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"MPC settings file {path} not found")
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+        if table not in data:
+            raise ValueError(f"{path} has no [{table}] table")
+        return cls.from_dict(data[table])
