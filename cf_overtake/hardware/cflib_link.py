@@ -1,0 +1,357 @@
+"""The real link: a Crazyflie 2.1 through cflib and a Crazyradio.
+
+On :meth:`CflibLink.open` it checks that a radio (and a Crazyflie) is there, connects
+with a timeout, selects the EKF (``stabilizer.estimator = 2``) and the PID controller
+(``stabilizer.controller = 1``), resets the EKF, and starts two log blocks: the state
+(``stateEstimateZ``, 22 bytes, one block, 50 Hz) and the battery (``pm.vbat``). Link
+quality and latency come from ``cf.link_statistics``; ``cf.connection_lost`` marks the
+link lost.
+
+Tests fake the Crazyflie with ``MagicMock(spec=Crazyflie)`` and real ``Caller``
+objects, as cflib's own tests do; pass it as ``crazyflie=``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import threading
+import time
+from typing import Any
+
+import cflib.crtp
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.log import LogConfig
+from cflib.utils.uri_helper import uri_from_env
+
+from cf_overtake.hardware.conversions import (
+    BATTERY_VARIABLE,
+    STATE_ESTIMATE_VARIABLES,
+    AttitudeSetpoint,
+    decode_state_estimate,
+    log_block_size_bytes,
+)
+from cf_overtake.hardware.link import (
+    Link,
+    LinkConnectionError,
+    LinkStats,
+    NoRadioError,
+    StateEstimate,
+)
+
+__all__ = ["CflibLink", "DEFAULT_URI", "default_uri", "find_crazyflies", "make_state_log_config"]
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_URI = "radio://0/80/2M/E7E7E7E7E7"
+ESTIMATOR_EKF = 2
+CONTROLLER_PID = 1
+SIM_HINT = "To fly in simulation instead: python scripts/fly.py --sim --policy mpc"
+
+_drivers_ready = False
+_drivers_lock = threading.Lock()
+
+
+def default_uri() -> str:
+    """The URI to use: ``$CFLIB_URI``, else :data:`DEFAULT_URI`."""
+    return uri_from_env(default=DEFAULT_URI)
+
+
+def _init_drivers() -> None:
+    # cflib.crtp.init_drivers() appends to a global list: call it once per process.
+    global _drivers_ready
+    with _drivers_lock:
+        if not _drivers_ready:
+            cflib.crtp.init_drivers()
+            _drivers_ready = True
+
+
+def _radio_address(uri: str) -> int | None:
+    parts = uri.rstrip("/").split("/")
+    if uri.startswith("radio://") and len(parts) >= 6:
+        try:
+            return int(parts[-1], 16)
+        except ValueError:
+            return None
+    return None
+
+
+def find_crazyflies(uri: str, timeout_s: float = 10.0) -> list[str]:
+    """Scan for Crazyflies the way cfclient does; raise :class:`NoRadioError` if none.
+
+    ``cflib.crtp.scan_interfaces`` returns [] without a Crazyradio (and prints to
+    stdout), or may raise; with a radio a scan sweeps all channels, so it runs in a
+    thread with a timeout.
+
+    :param uri: the URI the user wants; its address is scanned for.
+    :param timeout_s: longest time to wait for the scan (s).
+    :returns: the URIs found.
+    """
+    _init_drivers()
+    result: dict[str, Any] = {}
+
+    def scan() -> None:
+        try:
+            result["found"] = cflib.crtp.scan_interfaces(_radio_address(uri))
+        except Exception as exc:  # the USB stack raises all kinds of things
+            result["error"] = exc
+
+    captured = io.StringIO()
+    worker = threading.Thread(target=scan, name="cf-scan", daemon=True)
+    with contextlib.redirect_stdout(captured):
+        worker.start()
+        worker.join(timeout_s)
+    said = captured.getvalue().strip()
+    if worker.is_alive():
+        raise NoRadioError(
+            f"scanning for a Crazyflie at {uri} did not finish within {timeout_s:.0f} s. "
+            f"Check the Crazyradio and its USB permissions. {SIM_HINT}"
+        )
+    if "error" in result:
+        raise NoRadioError(
+            f"No Crazyradio found ({result['error']}). Plug in a Crazyradio, or: {SIM_HINT}"
+        )
+    found = [entry[0] for entry in result.get("found", [])]
+    if not found:
+        if "Crazyradio" in said or uri.startswith("radio://"):
+            what = "No Crazyradio found" if "Crazyradio" in said else "No Crazyflie answered"
+            raise NoRadioError(
+                f"{what} (looked for {uri}). Plug in a Crazyradio and switch the Crazyflie "
+                f"on, or set --uri / CFLIB_URI. {SIM_HINT}"
+            )
+        raise NoRadioError(f"No Crazyflie found at {uri}. {SIM_HINT}")
+    return found
+
+
+def make_state_log_config(period_ms: int = 20) -> LogConfig:
+    """The one log block of the state: ``stateEstimateZ`` position, velocity, quaternion, rates.
+
+    :param period_ms: logging period (ms), 10..2540 in steps of 10; 20 ms = 50 Hz.
+    """
+    if period_ms % 10 or not 10 <= period_ms <= 2540:
+        raise ValueError(f"log period must be 10..2540 ms in steps of 10, got {period_ms}")
+    size = log_block_size_bytes(STATE_ESTIMATE_VARIABLES)
+    if size > LogConfig.MAX_LEN:
+        raise ValueError(f"state log block is {size} bytes, more than {LogConfig.MAX_LEN}")
+    config = LogConfig(name="cf_overtake_state", period_in_ms=period_ms)
+    for name, fetch_as in STATE_ESTIMATE_VARIABLES:
+        config.add_variable(name, fetch_as)
+    return config
+
+
+def _make_battery_log_config(period_ms: int) -> LogConfig:
+    config = LogConfig(name="cf_overtake_battery", period_in_ms=period_ms)
+    config.add_variable(*BATTERY_VARIABLE)
+    return config
+
+
+class CflibLink(Link):
+    """A Crazyflie over cflib.
+
+    :param uri: e.g. ``radio://0/80/2M/E7E7E7E7E7`` (default: :func:`default_uri`).
+    :param crazyflie: a ``Crazyflie`` to use (tests pass a mock); one is made otherwise.
+    :param probe: scan for the radio first (:func:`find_crazyflies`); off for mocks.
+    :param connect_timeout_s: longest wait for the connection (s).
+    :param scan_timeout_s: longest wait for the radio scan (s).
+    :param state_period_ms: period of the state log block (ms).
+    :param battery_period_ms: period of the battery log block (ms).
+    :param cache_dir: cflib's TOC cache directory (faster reconnects), or None.
+    """
+
+    def __init__(
+        self,
+        uri: str | None = None,
+        *,
+        crazyflie: Crazyflie | None = None,
+        probe: bool = True,
+        connect_timeout_s: float = 10.0,
+        scan_timeout_s: float = 10.0,
+        state_period_ms: int = 20,
+        battery_period_ms: int = 100,
+        cache_dir: str | None = None,
+    ) -> None:
+        self.uri = uri or default_uri()
+        self._cf = crazyflie
+        self._probe = probe
+        self._connect_timeout_s = connect_timeout_s
+        self._scan_timeout_s = scan_timeout_s
+        self._state_period_ms = state_period_ms
+        self._battery_period_ms = battery_period_ms
+        self._cache_dir = cache_dir
+        self._lock = threading.Lock()
+        self._connected = threading.Event()
+        self._failure: str | None = None
+        self._lost = False
+        self._is_open = False
+        self._estimate: StateEstimate | None = None
+        self._vbat: float | None = None
+        self._stats = LinkStats()
+        self._log_configs: list[LogConfig] = []
+
+    # ------------------------------------------------------------------ connection
+    def open(self) -> None:
+        if self._probe:
+            find_crazyflies(self.uri, self._scan_timeout_s)
+        else:
+            _init_drivers()
+        if self._cf is None:
+            self._cf = Crazyflie(rw_cache=self._cache_dir)
+        cf = self._cf
+        cf.connected.add_callback(self._on_connected)
+        cf.connection_failed.add_callback(self._on_connection_failed)
+        cf.connection_lost.add_callback(self._on_connection_lost)
+        cf.disconnected.add_callback(self._on_disconnected)
+        logger.info("connecting to %s", self.uri)
+        try:
+            cf.open_link(self.uri)
+        except Exception as exc:
+            self._failure = str(exc)
+        if not self._connected.wait(self._connect_timeout_s) or self._failure:
+            reason = (self._failure or f"no answer within {self._connect_timeout_s:.0f} s")
+            self._safe_close_link()
+            raise LinkConnectionError(
+                f"could not connect to {self.uri}: {reason.strip().splitlines()[0]}. "
+                f"Is the Crazyflie on and the URI right? {SIM_HINT}"
+            )
+        self._is_open = True
+        try:
+            self._configure()
+        except Exception:
+            self.close()
+            raise
+
+    def _configure(self) -> None:
+        cf = self._cf
+        assert cf is not None
+        cf.param.set_value("stabilizer.estimator", str(ESTIMATOR_EKF))
+        cf.param.set_value("stabilizer.controller", str(CONTROLLER_PID))
+        # Reset the EKF so it starts from where the drone sits now.
+        cf.param.set_value("kalman.resetEstimation", "1")
+        time.sleep(0.1)
+        cf.param.set_value("kalman.resetEstimation", "0")
+
+        state_config = make_state_log_config(self._state_period_ms)
+        battery_config = _make_battery_log_config(self._battery_period_ms)
+        for config, callback in (
+            (state_config, self._on_state),
+            (battery_config, self._on_battery),
+        ):
+            try:
+                cf.log.add_config(config)
+            except (KeyError, AttributeError) as exc:
+                raise LinkConnectionError(
+                    f"the Crazyflie refused log block {config.name!r}: {exc}. "
+                    "Is its firmware recent (it needs the stateEstimateZ group)?"
+                ) from exc
+            config.data_received_cb.add_callback(callback)
+            config.error_cb.add_callback(self._on_log_error)
+            config.start()
+            self._log_configs.append(config)
+
+        stats = cf.link_statistics
+        stats.link_quality_updated.add_callback(self._on_link_quality)
+        stats.latency_updated.add_callback(self._on_latency)
+
+    def close(self) -> None:
+        cf = self._cf
+        if cf is None:
+            return
+        for config in self._log_configs:
+            with contextlib.suppress(Exception):
+                config.stop()
+        self._log_configs.clear()
+        if self._is_open:
+            self._is_open = False
+            self._safe_close_link()
+
+    def _safe_close_link(self) -> None:
+        with contextlib.suppress(Exception):
+            self._cf.close_link()  # type: ignore[union-attr]
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_connected(self, link_uri: str) -> None:
+        self._connected.set()
+
+    def _on_connection_failed(self, link_uri: str, msg: str) -> None:
+        self._failure = msg or "connection failed"
+        self._connected.set()
+
+    def _on_connection_lost(self, link_uri: str, msg: str) -> None:
+        logger.warning("connection to %s lost: %s", link_uri, msg)
+        self._lost = True
+
+    def _on_disconnected(self, link_uri: str) -> None:
+        if self._is_open:
+            self._lost = True
+
+    def _on_state(self, timestamp_ms: int, data: dict[str, int], config: LogConfig) -> None:
+        state = decode_state_estimate(data)
+        raw = tuple(int(data[name]) for name, _ in STATE_ESTIMATE_VARIABLES)
+        with self._lock:
+            self._estimate = StateEstimate(state=state, received_s=time.monotonic(), raw=raw)
+            self._stats.estimates_received += 1
+
+    def _on_battery(self, timestamp_ms: int, data: dict[str, float], config: LogConfig) -> None:
+        with self._lock:
+            self._vbat = float(data[BATTERY_VARIABLE[0]])
+
+    def _on_log_error(self, config: LogConfig, msg: str) -> None:
+        logger.error("log block %s failed: %s", config.name, msg)
+
+    def _on_link_quality(self, quality_percent: float) -> None:
+        with self._lock:
+            self._stats.packet_loss = max(0.0, 1.0 - float(quality_percent) / 100.0)
+
+    def _on_latency(self, latency_ms: float) -> None:
+        with self._lock:
+            self._stats.latency_ms = float(latency_ms)
+
+    # ------------------------------------------------------------------ Link API
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t_s: float) -> None:
+        delay = t_s - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+    def latest_estimate(self) -> StateEstimate | None:
+        with self._lock:
+            return self._estimate
+
+    def battery_voltage(self) -> float | None:
+        with self._lock:
+            return self._vbat
+
+    def arm(self) -> None:
+        self._require_cf().supervisor.send_arming_request(True)
+
+    def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
+        self._require_cf().commander.send_setpoint(*setpoint.as_args())
+        self._stats.setpoints_sent += 1
+
+    def send_stop(self) -> None:
+        cf = self._require_cf()
+        try:
+            cf.commander.send_stop_setpoint()
+        finally:
+            cf.commander.send_notify_setpoint_stop()
+
+    @property
+    def link_lost(self) -> bool:
+        return self._lost
+
+    def stats(self) -> LinkStats:
+        with self._lock:
+            return LinkStats(
+                latency_ms=self._stats.latency_ms,
+                packet_loss=self._stats.packet_loss,
+                estimates_received=self._stats.estimates_received,
+                setpoints_sent=self._stats.setpoints_sent,
+            )
+
+    def _require_cf(self) -> Crazyflie:
+        if self._cf is None or not self._is_open:
+            raise LinkConnectionError(f"the link to {self.uri} is not open")
+        return self._cf

@@ -1,0 +1,140 @@
+"""The one small interface between the flight and a Crazyflie, real or simulated.
+
+A :class:`Link` gives the latest state estimate with the time it arrived, the battery
+voltage and the link's health, and sends the low-level commands of cflib's commander:
+arm, an attitude setpoint, and the stop sequence. Take-off, the policy and landing are
+phases of :mod:`cf_overtake.hardware.flight` built on these calls, so they run the very
+same code on the radio and in the simulator.
+
+All times are on the link's own clock :meth:`Link.now` (s): monotonic wall time on
+the radio, simulated time in the simulator's ``--fast`` mode.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import numpy as np
+
+from cf_overtake.hardware.conversions import AttitudeSetpoint
+
+__all__ = [
+    "Link",
+    "LinkError",
+    "NoRadioError",
+    "LinkConnectionError",
+    "StateEstimate",
+    "LinkStats",
+]
+
+
+class LinkError(RuntimeError):
+    """Anything that keeps the link from working; its message says what to do."""
+
+
+class NoRadioError(LinkError):
+    """No Crazyradio (or no Crazyflie answering) was found."""
+
+
+class LinkConnectionError(LinkError):
+    """Connecting failed or timed out, or the connection was lost."""
+
+
+@dataclass(frozen=True)
+class StateEstimate:
+    """One decoded ``stateEstimateZ`` packet.
+
+    :param state: (13,) model state: position (m), quaternion (w, x, y, z), body
+        velocity (m/s), body rates (rad/s).
+    :param received_s: link-clock time at which it arrived (s).
+    :param raw: the packet's integers in log order; two equal ``raw`` mean the
+        estimator did not move (a frozen estimator, see the supervisor).
+    """
+
+    state: np.ndarray
+    received_s: float
+    raw: tuple[int, ...] = ()
+
+
+@dataclass
+class LinkStats:
+    """Health of the link, as far as the link knows it.
+
+    :param latency_ms: round-trip latency (ms), nan if unknown (radio: cflib's p95 ping).
+    :param packet_loss: fraction of packets lost, 0..1 (radio: 1 - link quality), nan if unknown.
+    :param estimates_received: state packets received (-).
+    :param setpoints_sent: setpoints handed to the link (-).
+    """
+
+    latency_ms: float = float("nan")
+    packet_loss: float = float("nan")
+    estimates_received: int = 0
+    setpoints_sent: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class Link(ABC):
+    """A connection to one Crazyflie; a context manager (``open`` / ``close``)."""
+
+    def __enter__(self) -> Link:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @abstractmethod
+    def open(self) -> None:
+        """Connect, configure the estimator and controller, and start logging.
+
+        Raises :class:`NoRadioError` or :class:`LinkConnectionError` with a message for
+        the user; never blocks longer than its timeouts.
+        """
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop logging and disconnect; safe to call twice or after a failed open."""
+
+    @abstractmethod
+    def now(self) -> float:
+        """The link's clock (s)."""
+
+    @abstractmethod
+    def sleep_until(self, t_s: float) -> None:
+        """Wait until the link clock reads t_s (s); returns at once if it is past."""
+
+    @abstractmethod
+    def latest_estimate(self) -> StateEstimate | None:
+        """The last state estimate received, or None before the first one."""
+
+    @abstractmethod
+    def battery_voltage(self) -> float | None:
+        """The last battery voltage received (V), or None before the first one."""
+
+    @abstractmethod
+    def arm(self) -> None:
+        """Ask the supervisor to arm the motors (``cf.supervisor.send_arming_request(True)``)."""
+
+    @abstractmethod
+    def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
+        """Send one attitude setpoint (``cf.commander.send_setpoint``)."""
+
+    @abstractmethod
+    def send_stop(self) -> None:
+        """End the setpoint stream: ``send_stop_setpoint()``, ``send_notify_setpoint_stop()``."""
+
+    @property
+    @abstractmethod
+    def link_lost(self) -> bool:
+        """True once the connection is lost (cflib's ``connection_lost``)."""
+
+    @abstractmethod
+    def stats(self) -> LinkStats:
+        """Latency, packet loss and counters."""
