@@ -1,0 +1,125 @@
+"""Host-side controllers of the flight that are not the policy.
+
+- :class:`HoverController`: a position PID that flies take-off, the hand-over hover and
+  landing with attitude setpoints, the same way on the radio and in the simulator.
+- :func:`predict_attitude_command`: how a rotor-speed control (RPM) becomes an attitude
+  setpoint: predict one step with the model (:func:`cf_overtake.dynamics.rk4_step`) and
+  read the attitude, the yaw rate and the collective thrust.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from cf_overtake import quaternion as quat
+from cf_overtake.dynamics import QUAT, RATE, VEL
+from cf_overtake.envs.actions import AttitudeCommand
+from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
+
+__all__ = ["HoverController", "predict_attitude_command", "level_hover"]
+
+
+def level_hover(thrust_n: float) -> AttitudeCommand:
+    """Level attitude, no yaw rate, the given thrust (N): what a stale estimate gets."""
+    return AttitudeCommand(0.0, 0.0, 0.0, thrust_n)
+
+
+@dataclass
+class HoverController:
+    """Position PID -> attitude command, for take-off, hover and landing.
+
+    Acceleration wanted: ``a = kp (p_ref - p) + kd (v_ref - v) + ki int(p_ref - p)``
+    (world frame, m/s^2), clipped; thrust and tilt then follow from ``m (a + g e_z)``.
+
+    :param params: mass and gravity.
+    :param kp_per_s2: position gain (1/s^2), horizontal and vertical.
+    :param kd_per_s: velocity gain (1/s).
+    :param ki_per_s3: integral gain (1/s^3); the integral absorbs a thrust-map error.
+    :param max_tilt_rad: tilt limit (rad).
+    :param max_accel_mps2: limit on each component of the wanted acceleration (m/s^2).
+    :param yaw_gain_per_s: yaw-rate command per rad of yaw error (1/s); yaw held at 0.
+    :param integral_limit_m_s: limit of each integral component (m s).
+    """
+
+    params: CrazyflieParams = DEFAULT_PARAMS
+    kp_per_s2: tuple[float, float, float] = (4.0, 4.0, 6.0)
+    kd_per_s: tuple[float, float, float] = (3.0, 3.0, 4.0)
+    ki_per_s3: tuple[float, float, float] = (0.5, 0.5, 1.5)
+    max_tilt_rad: float = math.radians(15.0)
+    max_accel_mps2: float = 3.0
+    yaw_gain_per_s: float = 1.0
+    integral_limit_m_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        self._integral = np.zeros(3)
+
+    def reset(self) -> None:
+        """Forget the integral."""
+        self._integral = np.zeros(3)
+
+    def command(
+        self,
+        state: np.ndarray,
+        position_ref_m: np.ndarray,
+        velocity_ref_mps: np.ndarray | None = None,
+        dt_s: float = 0.02,
+    ) -> AttitudeCommand:
+        """The attitude command that drives state (13,) towards the reference (m, m/s)."""
+        q = state[QUAT]
+        rotation = quat.rotation_matrix(q)
+        velocity_world = rotation @ state[VEL]
+        error = np.asarray(position_ref_m, dtype=float) - state[:3]
+        v_ref = np.zeros(3) if velocity_ref_mps is None else np.asarray(velocity_ref_mps)
+        lim = self.integral_limit_m_s
+        self._integral = np.clip(self._integral + error * dt_s, -lim, lim)
+        accel = (
+            np.asarray(self.kp_per_s2) * error
+            + np.asarray(self.kd_per_s) * (v_ref - velocity_world)
+            + np.asarray(self.ki_per_s3) * self._integral
+        )
+        accel = np.clip(accel, -self.max_accel_mps2, self.max_accel_mps2)
+        g = self.params.gravity_mps2
+        accel[2] = max(accel[2], -0.7 * g)  # never ask for free fall
+        yaw = float(quat.to_euler(q)[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        ax_heading = c * accel[0] + s * accel[1]  # in the yaw-rotated frame
+        ay_heading = -s * accel[0] + c * accel[1]
+        vertical = g + accel[2]
+        # Body z in world for R = Rz Ry Rx: (sin(pitch) cos(roll), -sin(roll), cos cos).
+        pitch = math.atan2(ax_heading, vertical)
+        roll = math.atan2(-ay_heading * math.cos(pitch), vertical)
+        tilt = self.max_tilt_rad
+        pitch, roll = float(np.clip(pitch, -tilt, tilt)), float(np.clip(roll, -tilt, tilt))
+        thrust = self.params.mass_kg * vertical / (math.cos(roll) * math.cos(pitch))
+        return AttitudeCommand(roll, pitch, -self.yaw_gain_per_s * yaw, thrust)
+
+
+def _euler_yaw_rate(roll: float, pitch: float, rates: np.ndarray) -> float:
+    # psi_dot = (q sin(roll) + r cos(roll)) / cos(pitch) for Z-Y-X Euler angles.
+    return float((rates[1] * math.sin(roll) + rates[2] * math.cos(roll)) / math.cos(pitch))
+
+
+def predict_attitude_command(
+    state: np.ndarray,
+    rotor_speeds_rpm: np.ndarray,
+    step: ca.Function,
+    params: CrazyflieParams = DEFAULT_PARAMS,
+) -> AttitudeCommand:
+    """The attitude setpoint of a rotor-speed control: one model step ahead.
+
+    :param state: current estimate (13,).
+    :param rotor_speeds_rpm: Omega_1..4 (RPM), held over the step.
+    :param step: ``F(zeta, u) -> zeta_next``, e.g. ``dynamics.rk4_step(params, dt_s)``.
+    :returns: roll, pitch of the predicted attitude (rad), its Euler yaw rate (rad/s)
+        and the rotors' collective thrust Ct sum(Omega^2) (N).
+    """
+    u = np.clip(np.asarray(rotor_speeds_rpm, dtype=float), 0.0, params.rpm_max)
+    predicted = np.asarray(step(np.asarray(state, dtype=float), u)).ravel()
+    roll, pitch, _ = quat.to_euler(quat.normalize(predicted[QUAT]))
+    yaw_rate = _euler_yaw_rate(roll, pitch, predicted[RATE])
+    thrust = params.ct_n_per_rpm2 * float(np.sum(u**2))
+    return AttitudeCommand(float(roll), float(pitch), yaw_rate, thrust)

@@ -1,0 +1,596 @@
+"""One flight, the same on the radio and in the simulator.
+
+    connect (the caller's ``with link:``) -> first estimate -> battery check -> arm
+    -> one zero-thrust setpoint (unlocks the thrust) -> take off to the scenario's start
+    (the report's hover at z = 0.5 m) -> hand over to the policy at 50 Hz
+    -> on success, timeout or Ctrl-C: land -> ``send_stop_setpoint`` then
+    ``send_notify_setpoint_stop`` -> (the caller closes the link)
+
+The stop sequence is sent on every exit path once the drone is armed: a normal
+landing, a safety stop, an exception anywhere, a second Ctrl-C. The
+:class:`~cf_overtake.hardware.supervisor.SafetySupervisor` is consulted every tick;
+see its module for what each fault triggers. Setpoints are streamed every tick
+(50 Hz, above the firmware's 500 ms watchdog) from the unlock to the stop.
+
+``dry_run``: connect, log, run the policy on the live estimate and print the state
+and the setpoints it would send; nothing is ever sent to the motors (no arming, no
+setpoint, no stop).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from cf_overtake import quaternion as quat
+from cf_overtake.envs.actions import AttitudeCommand, ControlMode
+from cf_overtake.envs.observation import build_observation
+from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.hardware.control import HoverController, level_hover
+from cf_overtake.hardware.conversions import ZERO_SETPOINT, AttitudeSetpoint, attitude_to_setpoint
+from cf_overtake.hardware.link import Link, LinkConnectionError, StateEstimate
+from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
+from cf_overtake.hardware.supervisor import (
+    SafetyAction,
+    SafetySupervisor,
+    SupervisorConfig,
+    SupervisorCounters,
+    Verdict,
+)
+from cf_overtake.hardware.telemetry import FlightLog, LiveView, TickRecord
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
+from cf_overtake.policies.base import Policy
+
+__all__ = ["FlightConfig", "FlightResult", "Outcome", "Phase", "fly"]
+
+logger = logging.getLogger(__name__)
+
+
+class Phase(StrEnum):
+    """Where the flight is."""
+
+    TAKEOFF = "takeoff"
+    POLICY = "policy"
+    LAND = "land"
+    BLIND_LAND = "blind_land"
+
+
+class Outcome(StrEnum):
+    """How the flight ended."""
+
+    LANDED = "landed"
+    """Landed with feedback, then stop/notify."""
+    LANDED_BLIND = "landed_blind"
+    """Landed open loop (no fresh estimate), then stop/notify."""
+    STOPPED = "stopped"
+    """Motors stopped by the supervisor (breach while low), or on an error / second Ctrl-C."""
+    LINK_LOST = "link_lost"
+    """Connection lost: stop/notify attempted, the firmware's watchdog takes over."""
+    DRY_RUN = "dry_run"
+    """Nothing was sent."""
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """How to fly.
+
+    :param control: the policy's control mode ("attitude" or "rotor_speeds").
+    :param control_dt_s: control period (s); 0.02 = 50 Hz.
+    :param compute_deadline_s: longest policy compute time (s); None = 0.8 period.
+    :param threaded_policy: run the policy in a worker thread (real time); off for a
+        simulated clock.
+    :param takeoff_speed_mps: climb speed of the take-off reference (m/s).
+    :param transit_speed_mps: horizontal speed to the start point, if needed (m/s).
+    :param settle_s: hover this long within settle_tolerance_m before the hand-over (s).
+    :param settle_tolerance_m: position tolerance of the hover before the hand-over (m).
+    :param takeoff_timeout_s: land if the hover is not reached by then (s).
+    :param policy_timeout_s: land if the target is not reached by then (s).
+    :param target_tolerance_m: the target counts as reached within this distance (m).
+    :param hold_at_target_s: keep the policy flying this long after reaching it (s).
+    :param landing_speed_mps: descent speed of the landing reference (m/s).
+    :param motors_off_height_m: stop the motors below this height when landing (m).
+    :param landing_timeout_s: stop the motors after this long landing (s).
+    :param blind_descent_mps: descent speed of a landing without feedback (m/s).
+    :param blind_brake_tilt_rad: tilt used to cancel the last known horizontal velocity (rad).
+    :param arm_wait_s: wait after the arming request before unlocking (s), as cflib's examples.
+    :param first_estimate_timeout_s: give up if no estimate arrives within this (s).
+    :param dry_run: never command the motors (see module doc).
+    :param dry_run_s: how long a dry run runs the policy (s).
+    """
+
+    control: str = "attitude"
+    control_dt_s: float = 0.02
+    compute_deadline_s: float | None = None
+    threaded_policy: bool = True
+    takeoff_speed_mps: float = 0.3
+    transit_speed_mps: float = 0.2
+    settle_s: float = 1.0
+    settle_tolerance_m: float = 0.05
+    takeoff_timeout_s: float = 15.0
+    policy_timeout_s: float = 15.0
+    target_tolerance_m: float = 0.05
+    hold_at_target_s: float = 0.5
+    landing_speed_mps: float = 0.3
+    motors_off_height_m: float = 0.06
+    landing_timeout_s: float = 10.0
+    blind_descent_mps: float = 0.3
+    blind_brake_tilt_rad: float = math.radians(6.0)
+    arm_wait_s: float = 1.0
+    first_estimate_timeout_s: float = 3.0
+    dry_run: bool = False
+    dry_run_s: float = 5.0
+
+    def env_config(self) -> dict[str, Any]:
+        """The env kwargs the policy is made for (for ``load_policy``)."""
+        return {"control": self.control, "control_dt_s": self.control_dt_s}
+
+
+@dataclass
+class FlightResult:
+    """What happened, in figures (JSON-able through :meth:`summary`)."""
+
+    outcome: Outcome
+    reason: str
+    reached_target: bool = False
+    time_to_target_s: float = float("nan")
+    final_distance_to_target_m: float = float("nan")
+    min_obstacle_distance_m: float = float("nan")
+    flight_time_s: float = 0.0
+    policy_ticks: int = 0
+    compute_ms_median: float = float("nan")
+    compute_ms_p95: float = float("nan")
+    compute_ms_max: float = float("nan")
+    slipped_ticks: int = 0
+    interrupted: bool = False
+    counters: SupervisorCounters = field(default_factory=SupervisorCounters)
+    log: FlightLog = field(default_factory=FlightLog)
+
+    def summary(self) -> dict[str, Any]:
+        """The figures without the log."""
+        out = {k: v for k, v in asdict(self).items() if k not in ("log", "counters")}
+        out["outcome"] = str(self.outcome)
+        out["counters"] = asdict(self.counters)
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
+
+
+class _AbortFlightError(Exception):
+    """Internal: leave the tick loop with an outcome (the stop is sent by the caller)."""
+
+    def __init__(self, outcome: Outcome, reason: str) -> None:
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason
+
+
+class _Flight:
+    """The state machine of one flight (see :func:`fly`)."""
+
+    def __init__(
+        self,
+        link: Link,
+        policy: Policy,
+        scenario: Scenario,
+        config: FlightConfig,
+        supervisor: SafetySupervisor,
+        params: CrazyflieParams,
+        firmware: FirmwareParams,
+        live: LiveView,
+    ) -> None:
+        self.link = link
+        self.scenario = scenario
+        self.config = config
+        self.supervisor = supervisor
+        self.params = params
+        self.firmware = firmware
+        self.live = live
+        self.runner = PolicyRunner(
+            policy,
+            ControlMode(config.control),
+            params,
+            config.control_dt_s,
+            config.compute_deadline_s,
+            threaded=config.threaded_policy,
+        )
+        self.hover = HoverController(params)
+        self.hover_thrust_n = params.weight_n
+        self.log = FlightLog()
+        self.result = FlightResult(Outcome.STOPPED, "not flown", log=self.log)
+        self.target = np.asarray(scenario.target_m, dtype=float)
+        self.start = np.asarray(scenario.start_m, dtype=float)
+        self.phase = Phase.TAKEOFF
+        self.phase_t0 = 0.0
+        self.t0 = 0.0
+        self.tick = 0
+        self.policy_tick = 0
+        self.policy_t0 = math.nan
+        self.prev_action = np.zeros(4, dtype=np.float32)
+        self.takeoff_origin = np.zeros(3)
+        self.settled_since = math.nan
+        self.reached_at = math.nan
+        self.land_origin = np.zeros(3)
+        self.blind: dict[str, float] = {}
+        self.last_state: np.ndarray | None = None
+        self.interrupts = 0
+        self.armed = False
+        self.stop_sent = False
+        self.compute_ms: list[float] = []
+
+    # ------------------------------------------------------------------ helpers
+    def now_rel(self) -> float:
+        return self.link.now() - self.t0
+
+    def obstacle(self, t_rel: float) -> tuple[np.ndarray, np.ndarray]:
+        t_policy = 0.0 if math.isnan(self.policy_t0) else max(t_rel - self.policy_t0, 0.0)
+        return self.scenario.obstacle_state(t_policy)
+
+    def to_setpoint(self, target: AttitudeCommand) -> AttitudeSetpoint:
+        return attitude_to_setpoint(
+            target.roll_rad, target.pitch_rad, target.yaw_rate_radps, target.thrust_n,
+            self.firmware,
+        )
+
+    def enter(self, phase: Phase, t_rel: float, reason: str = "") -> None:
+        if phase == self.phase:
+            return
+        logger.info("%s -> %s %s", self.phase, phase, reason)
+        if reason:
+            self.result.reason = reason
+        self.phase = phase
+        self.phase_t0 = t_rel
+        if phase == Phase.LAND and self.last_state is not None:
+            self.land_origin = self.last_state[:3].copy()
+        if phase == Phase.BLIND_LAND:
+            self.blind = self._blind_profile(t_rel)
+
+    def send_stop(self) -> None:
+        if self.armed and not self.stop_sent:
+            self.stop_sent = True
+            self.link.send_stop()
+
+    # ------------------------------------------------------------------ the flight
+    def wait_first_estimate(self) -> StateEstimate:
+        deadline = self.link.now() + self.config.first_estimate_timeout_s
+        while True:
+            estimate = self.link.latest_estimate()
+            if estimate is not None:
+                return estimate
+            if self.link.now() > deadline or self.link.link_lost:
+                raise LinkConnectionError(
+                    f"no state estimate within {self.config.first_estimate_timeout_s:.0f} s: "
+                    "is the stateEstimateZ log block running?"
+                )
+            self.link.sleep_until(self.link.now() + 0.01)
+
+    def run(self) -> FlightResult:
+        try:
+            estimate = self.wait_first_estimate()
+            self.supervisor.preflight(self.link.battery_voltage())
+            self.last_state = estimate.state
+            if self.config.dry_run:
+                return self.dry_run()
+            self.link.arm()
+            self.armed = True
+            self.link.sleep_until(self.link.now() + self.config.arm_wait_s)
+            self.link.send_setpoint(ZERO_SETPOINT)  # unlock the thrust
+            self.t0 = self.link.now()
+            latest = self.link.latest_estimate()
+            self.takeoff_origin = (latest or estimate).state[:3].copy()
+            self.loop()
+        except _AbortFlightError as abort:
+            self.result.outcome, self.result.reason = abort.outcome, abort.reason
+        finally:
+            self.send_stop()  # on every exit path once armed: stop, then notify
+            self.finish()
+        return self.result
+
+    def loop(self) -> None:
+        dt = self.config.control_dt_s
+        while True:
+            try:
+                self.link.sleep_until(self.t0 + self.tick * dt)
+                self.step()
+            except KeyboardInterrupt:
+                self.interrupts += 1
+                self.result.interrupted = True
+                if self.interrupts > 1 or self.phase in (Phase.LAND, Phase.BLIND_LAND):
+                    raise
+                self.enter(Phase.LAND, self.now_rel(), "Ctrl-C: landing (Ctrl-C again stops)")
+            late = int((self.link.now() - self.t0) / dt) - self.tick
+            if late > 0:
+                self.result.slipped_ticks += late
+                self.tick += late
+            self.tick += 1
+
+    def step(self) -> None:
+        """One control tick: check safety, compute and send one setpoint, log."""
+        t_rel = self.now_rel()
+        estimate = self.link.latest_estimate()
+        verdict = self.supervisor.check(
+            self.link.now(),
+            estimate,
+            link_lost=self.link.link_lost,
+            vbat_v=self.link.battery_voltage(),
+            check_floor=self.phase == Phase.POLICY,
+        )
+        if estimate is not None:
+            self.last_state = estimate.state
+        state = self.last_state
+        assert state is not None
+        record = self._record(t_rel, state, verdict)
+        target, action, compute_ms, overrun = self._decide(verdict, state, t_rel, record)
+        if target is None:
+            return
+        setpoint = self.to_setpoint(target)
+        self.link.send_setpoint(setpoint)
+        record.setpoint = setpoint.as_args()
+        record.action = action
+        record.compute_ms = compute_ms
+        record.overrun = overrun
+        record.phase = str(self.phase)
+        self.log.append(record)
+        self.live.update(record)
+
+    def _decide(
+        self, verdict: Verdict, state: np.ndarray, t_rel: float, record: TickRecord
+    ) -> tuple[AttitudeCommand | None, np.ndarray | None, float, bool]:
+        match verdict.action:
+            case SafetyAction.LINK_LOST:
+                self.log.append(record)
+                raise _AbortFlightError(Outcome.LINK_LOST, verdict.reason)
+            case SafetyAction.STOP:
+                self.log.append(record)
+                raise _AbortFlightError(Outcome.STOPPED, verdict.reason)
+            case SafetyAction.HOVER_LEVEL:
+                if self.phase != Phase.BLIND_LAND:
+                    return level_hover(self.hover_thrust_n), None, math.nan, False
+            case SafetyAction.BLIND_LAND:
+                self.enter(Phase.BLIND_LAND, t_rel, verdict.reason)
+            case SafetyAction.LAND:
+                if self.phase in (Phase.TAKEOFF, Phase.POLICY):
+                    self.enter(Phase.LAND, t_rel, verdict.reason)
+            case SafetyAction.CONTINUE:
+                if self.phase == Phase.BLIND_LAND:  # fresh estimates again: land properly
+                    self.enter(Phase.LAND, t_rel, "estimate back: landing with feedback")
+        match self.phase:
+            case Phase.TAKEOFF:
+                return self._takeoff(state, t_rel), None, math.nan, False
+            case Phase.POLICY:
+                return self._policy(state, t_rel)
+            case Phase.LAND:
+                return self._land(state, t_rel), None, math.nan, False
+            case Phase.BLIND_LAND:
+                return self._blind_land(t_rel), None, math.nan, False
+        raise AssertionError(self.phase)
+
+    # ------------------------------------------------------------------ phases
+    def _takeoff(self, state: np.ndarray, t_rel: float) -> AttitudeCommand:
+        cfg = self.config
+        tau = t_rel - self.phase_t0
+        origin, start = self.takeoff_origin, self.start
+        climb = max(start[2] - origin[2], 0.0)
+        t_climb = climb / cfg.takeoff_speed_mps
+        horizontal = float(np.linalg.norm(start[:2] - origin[:2]))
+        t_transit = horizontal / cfg.transit_speed_mps
+        ref, vel = start.copy(), np.zeros(3)
+        if tau < t_climb:
+            ref = np.array([origin[0], origin[1], origin[2] + cfg.takeoff_speed_mps * tau])
+            vel[2] = cfg.takeoff_speed_mps
+        elif tau < t_climb + t_transit:
+            s = (tau - t_climb) / t_transit
+            ref = np.array([*(origin[:2] + s * (start[:2] - origin[:2])), start[2]])
+            vel[:2] = (start[:2] - origin[:2]) / t_transit
+        target = self.hover.command(state, ref, vel, cfg.control_dt_s)
+        if tau >= t_climb + t_transit:
+            speed = float(np.linalg.norm(state[7:10]))
+            if np.linalg.norm(state[:3] - start) < cfg.settle_tolerance_m and speed < 0.1:
+                self.hover_thrust_n += 0.05 * (target.thrust_n - self.hover_thrust_n)
+                if math.isnan(self.settled_since):
+                    self.settled_since = t_rel
+                if t_rel - self.settled_since >= cfg.settle_s:
+                    self._hand_over(t_rel)
+            else:
+                self.settled_since = math.nan
+        if tau > cfg.takeoff_timeout_s and self.phase == Phase.TAKEOFF:
+            self.enter(Phase.LAND, t_rel, f"hover at the start not reached in {tau:.0f} s")
+        return target
+
+    def _hand_over(self, t_rel: float) -> None:
+        self.runner.reset()
+        self.policy_t0 = t_rel
+        self.policy_tick = 0
+        self.prev_action = np.zeros(4, dtype=np.float32)
+        self.enter(Phase.POLICY, t_rel, "policy flying")
+
+    def _policy(
+        self, state: np.ndarray, t_rel: float
+    ) -> tuple[AttitudeCommand | None, np.ndarray | None, float, bool]:
+        cfg = self.config
+        obstacle_p, obstacle_v = self.obstacle(t_rel)
+        obs = build_observation(state, self.target, obstacle_p, obstacle_v, self.prev_action)
+        try:
+            step = self.runner.step(self.policy_tick, obs, state)
+        except PolicyError as exc:
+            self.enter(Phase.LAND, t_rel, str(exc))
+            return self._land(state, t_rel), None, math.nan, False
+        self.policy_tick += 1
+        self.result.policy_ticks += 1
+        if step.overrun:
+            self.supervisor.record_overrun()
+        if not math.isnan(step.compute_ms):
+            self.compute_ms.append(step.compute_ms)
+        if step.action is not None:
+            self.prev_action = np.asarray(step.action, dtype=np.float32)
+        distance = float(np.linalg.norm(state[:3] - self.target))
+        if distance < cfg.target_tolerance_m and math.isnan(self.reached_at):
+            self.reached_at = t_rel
+            self.result.reached_target = True
+            self.result.time_to_target_s = t_rel - self.policy_t0
+        if not math.isnan(self.reached_at) and t_rel - self.reached_at >= cfg.hold_at_target_s:
+            self.enter(Phase.LAND, t_rel, "target reached")
+        elif t_rel - self.policy_t0 > cfg.policy_timeout_s:
+            self.enter(Phase.LAND, t_rel, f"target not reached in {cfg.policy_timeout_s:.0f} s")
+        return step.target, step.action, step.compute_ms, step.overrun
+
+    def _land(self, state: np.ndarray, t_rel: float) -> AttitudeCommand | None:
+        cfg = self.config
+        tau = t_rel - self.phase_t0
+        origin = self.land_origin
+        z_ref = max(origin[2] - cfg.landing_speed_mps * tau, -0.1)
+        ref = np.array([origin[0], origin[1], z_ref])
+        vel = np.array([0.0, 0.0, -cfg.landing_speed_mps if z_ref > -0.1 else 0.0])
+        if state[2] < cfg.motors_off_height_m or tau > cfg.landing_timeout_s:
+            raise _AbortFlightError(Outcome.LANDED, self.result.reason or "landed")
+        return self.hover.command(state, ref, vel, cfg.control_dt_s)
+
+    def _blind_profile(self, t_rel: float) -> dict[str, float]:
+        state = self.last_state
+        g = self.params.gravity_mps2
+        z = self.start[2] if state is None else float(state[2])
+        v_world = np.zeros(3)
+        if state is not None:
+            v_world = quat.rotation_matrix(state[3:7]) @ state[7:10]
+        speed_h = float(np.linalg.norm(v_world[:2]))
+        brake_s = speed_h / (g * math.tan(self.config.blind_brake_tilt_rad))
+        direction = -v_world[:2] / speed_h if speed_h > 1e-6 else np.zeros(2)
+        accel_s = self.config.blind_descent_mps / (0.15 * g)  # at 85 % of hover thrust
+        fall_m = 0.5 * 0.15 * g * accel_s**2
+        cruise_s = max(z - fall_m, 0.0) / self.config.blind_descent_mps
+        return {
+            "t0": t_rel, "brake_s": brake_s, "bx": float(direction[0]),
+            "by": float(direction[1]), "accel_s": accel_s, "end_s": accel_s + cruise_s + 0.3,
+        }  # fmt: skip
+
+    def _blind_land(self, t_rel: float) -> AttitudeCommand:
+        """Level (or braking) attitude, 85 % then 100 % hover thrust, then motors off."""
+        b = self.blind
+        tau = t_rel - b["t0"]
+        if tau > b["end_s"]:
+            reason = self.result.reason or "landed without feedback"
+            raise _AbortFlightError(Outcome.LANDED_BLIND, reason)
+        roll = pitch = 0.0
+        if tau < b["brake_s"]:
+            # Tilt against the last known velocity (heading assumed unchanged).
+            yaw = 0.0
+            if self.last_state is not None:
+                yaw = float(quat.to_euler(self.last_state[3:7])[2])
+            c, s = math.cos(yaw), math.sin(yaw)
+            ax, ay = b["bx"], b["by"]
+            ah, ahy = c * ax + s * ay, -s * ax + c * ay
+            tilt = self.config.blind_brake_tilt_rad
+            pitch, roll = tilt * ah, -tilt * ahy
+        thrust = self.hover_thrust_n * (0.85 if tau < b["accel_s"] else 1.0)
+        return AttitudeCommand(roll, pitch, 0.0, thrust)
+
+    # ------------------------------------------------------------------ dry run / end
+    def dry_run(self) -> FlightResult:
+        """Policy on the live estimate; print, never send."""
+        cfg = self.config
+        self.t0 = self.link.now()
+        self.policy_t0 = 0.0
+        self.runner.reset()
+        self.phase = Phase.POLICY
+        n = int(round(cfg.dry_run_s / cfg.control_dt_s))
+        for k in range(n):
+            self.link.sleep_until(self.t0 + k * cfg.control_dt_s)
+            t_rel = self.now_rel()
+            estimate = self.link.latest_estimate()
+            verdict = self.supervisor.check(
+                self.link.now(), estimate, link_lost=self.link.link_lost,
+                vbat_v=self.link.battery_voltage(), check_floor=False,
+            )
+            if verdict.action == SafetyAction.LINK_LOST:
+                self.result.outcome, self.result.reason = Outcome.LINK_LOST, verdict.reason
+                break
+            state = estimate.state if estimate is not None else self.last_state
+            assert state is not None
+            record = self._record(t_rel, state, verdict)
+            target, action, compute_ms, overrun = self._policy(state, t_rel)
+            if target is not None:
+                record.setpoint = self.to_setpoint(target).as_args()
+            record.action, record.compute_ms, record.overrun = action, compute_ms, overrun
+            self.log.append(record)
+            self.live.update(record)
+        else:
+            self.result.outcome, self.result.reason = Outcome.DRY_RUN, "dry run: nothing sent"
+        return self.result
+
+    def _record(self, t_rel: float, state: np.ndarray, verdict: Verdict) -> TickRecord:
+        obstacle_p, _ = self.obstacle(t_rel)
+        stats = self.link.stats()
+        true_state = getattr(self.link, "true_state", None)
+        return TickRecord(
+            t_s=t_rel,
+            phase=str(self.phase),
+            state=np.array(state, dtype=float),
+            setpoint=None,
+            obstacle_m=obstacle_p,
+            dist_target_m=float(np.linalg.norm(state[:3] - self.target)),
+            dist_obstacle_m=float(np.linalg.norm(state[:3] - obstacle_p)),
+            safety=str(verdict.action),
+            estimate_age_ms=self.supervisor.estimate_age_s(self.link.now()) * 1e3,
+            latency_ms=stats.latency_ms,
+            packet_loss=stats.packet_loss,
+            true_state=None if true_state is None else np.array(true_state(), dtype=float),
+        )
+
+    def finish(self) -> None:
+        self.runner.close()
+        self.live.close()
+        r = self.result
+        r.counters = self.supervisor.counters
+        r.flight_time_s = self.now_rel() if self.t0 else 0.0
+        if self.compute_ms:
+            ms = np.array(self.compute_ms)
+            r.compute_ms_median = float(np.median(ms))
+            r.compute_ms_p95 = float(np.percentile(ms, 95))
+            r.compute_ms_max = float(ms.max())
+        if len(self.log):
+            columns = self.log.arrays()
+            policy = columns["phase"] == Phase.POLICY
+            if np.any(policy):
+                r.min_obstacle_distance_m = float(columns["dist_obstacle_m"][policy].min())
+            r.final_distance_to_target_m = float(columns["dist_target_m"][-1])
+        self.log.metadata.update(
+            outcome=str(r.outcome), reason=r.reason, scenario=self.scenario.name,
+            control=self.config.control,
+        )
+
+
+def fly(
+    link: Link,
+    policy: Policy,
+    scenario: Scenario,
+    config: FlightConfig | None = None,
+    *,
+    supervisor: SafetySupervisor | None = None,
+    params: CrazyflieParams = DEFAULT_PARAMS,
+    firmware: FirmwareParams = DEFAULT_FIRMWARE,
+    live: LiveView | None = None,
+) -> FlightResult:
+    """Fly one flight on an **open** link (see the module doc for the sequence).
+
+    :param link: the link, already opened (``with link: fly(link, ...)``).
+    :param policy: what flies the overtake, in ``config.control`` mode.
+    :param scenario: start (the hover point), target and the obstacle's motion.
+    :param config: flight settings.
+    :param supervisor: the safety supervisor (one from params if None).
+    :param live: the live terminal view (none if None).
+    :raises LinkError: no estimate, low battery (:class:`LowBatteryError`), link errors.
+    :raises KeyboardInterrupt: on a second Ctrl-C, after the stop sequence was sent.
+    """
+    flight = _Flight(
+        link,
+        policy,
+        scenario,
+        config or FlightConfig(),
+        supervisor or SafetySupervisor(SupervisorConfig.from_params(params, firmware)),
+        params,
+        firmware,
+        live or LiveView(enabled=False),
+    )
+    return flight.run()

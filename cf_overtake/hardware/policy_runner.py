@@ -1,0 +1,217 @@
+"""Runs a :class:`~cf_overtake.policies.base.Policy` once per control tick, within a deadline.
+
+The policy's action (in the env's action space) becomes an attitude command:
+
+- ``control="attitude"``: the env's own map, :func:`cf_overtake.envs.actions.action_to_attitude`
+  (the plan's next attitude, yaw rate and collective thrust);
+- ``control="rotor_speeds"``: the rotor speeds of ``action_to_rpm`` predicted one step
+  ahead with the model (:func:`cf_overtake.hardware.control.predict_attitude_command`).
+
+**Compute overrun.** If ``act`` takes longer than the deadline, the tick sends the
+previous plan's next control instead (``plan_controls[k - k_plan]`` of the last plan the
+policy returned, rotor speeds through the model), or holds the last command if there
+is no plan left, and counts an overrun. In real time the policy runs in a worker
+thread and a late answer becomes the plan for the next ticks; with a simulated clock
+(``threaded=False``) the call is waited for and judged by its measured wall time.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cf_overtake.dynamics import rk4_step
+from cf_overtake.envs.actions import (
+    AttitudeCommand,
+    ControlMode,
+    action_to_attitude,
+    action_to_rpm,
+)
+from cf_overtake.hardware.control import predict_attitude_command
+from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
+from cf_overtake.policies.base import Policy, PolicyDiagnostics
+
+__all__ = ["PolicyRunner", "PolicyStep", "action_to_target"]
+
+
+def action_to_target(
+    action: np.ndarray,
+    control: ControlMode | str,
+    state: np.ndarray,
+    params: CrazyflieParams,
+    step: object,
+) -> AttitudeCommand:
+    """The attitude command of an action in the env's action space.
+
+    :param action: (4,) in [-1, 1].
+    :param control: the policy's control mode.
+    :param state: current estimate (13,), for the rotor-speed prediction.
+    :param step: the model's one-step function ``F(zeta, u)``.
+    """
+    match ControlMode(control):
+        case ControlMode.ATTITUDE:
+            return action_to_attitude(np.asarray(action, dtype=float), params)
+        case ControlMode.ROTOR_SPEEDS:
+            rpm = action_to_rpm(np.asarray(action, dtype=float), params)
+            return predict_attitude_command(state, rpm, step, params)  # type: ignore[arg-type]
+        case _:
+            raise ValueError(f"unknown control mode {control!r}; use one of {list(ControlMode)}")
+
+
+@dataclass
+class PolicyStep:
+    """What the runner decided this tick.
+
+    :param target: the attitude command to send.
+    :param action: the action it came from, or None for a fallback without one.
+    :param compute_ms: wall time of ``act`` (ms); nan if no call finished this tick.
+    :param overrun: the fallback was used because ``act`` missed its deadline.
+    :param status: the policy's diagnostics status, or "error: ..." if it raised.
+    """
+
+    target: AttitudeCommand
+    action: np.ndarray | None
+    compute_ms: float
+    overrun: bool
+    status: str
+
+
+@dataclass
+class _Plan:
+    tick: int
+    action: np.ndarray
+    controls_rpm: np.ndarray | None
+
+
+class PolicyError(RuntimeError):
+    """The policy raised; the flight lands."""
+
+
+class PolicyRunner:
+    """Calls the policy each tick and applies the overrun fallback.
+
+    :param policy: the policy.
+    :param control: its control mode ("attitude" or "rotor_speeds").
+    :param params: the model's parameters.
+    :param dt_s: control period (s).
+    :param deadline_s: longest compute time allowed (s).
+    :param threaded: run ``act`` in a worker thread with a real-time deadline.
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        control: ControlMode | str,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+        dt_s: float = 0.02,
+        deadline_s: float | None = None,
+        threaded: bool = True,
+    ) -> None:
+        self.policy = policy
+        self.control = ControlMode(control)
+        self.params = params
+        self.dt_s = dt_s
+        self.deadline_s = 0.8 * dt_s if deadline_s is None else deadline_s
+        self._step = rk4_step(params, dt_s)
+        self._threaded = threaded
+        self._pool = (
+            concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="policy")
+            if threaded else None
+        )
+        self._pending: tuple[int, concurrent.futures.Future] | None = None
+        self._plan: _Plan | None = None
+        self._last_target: AttitudeCommand | None = None
+
+    def reset(self) -> None:
+        """Reset the policy and forget the plan (at the hand-over)."""
+        self.policy.reset()
+        self._plan = None
+        self._last_target = None
+
+    def _call(self, obs: np.ndarray) -> tuple[np.ndarray, PolicyDiagnostics, float]:
+        start = time.perf_counter()
+        action = np.asarray(self.policy.act(obs), dtype=float).copy()
+        compute_ms = (time.perf_counter() - start) * 1e3
+        return action, self.policy.diagnostics, compute_ms
+
+    def _adopt(self, tick: int, action: np.ndarray, diag: PolicyDiagnostics) -> None:
+        controls = None if diag.plan_controls is None else np.array(diag.plan_controls, float)
+        self._plan = _Plan(tick, action, controls)
+
+    def step(self, tick: int, obs: np.ndarray, state: np.ndarray) -> PolicyStep:
+        """The command for this tick (tick counts control periods, 0 at the hand-over)."""
+        if self._threaded:
+            return self._step_threaded(tick, obs, state)
+        try:
+            action, diag, compute_ms = self._call(obs)
+        except Exception as exc:
+            raise PolicyError(f"the policy raised {type(exc).__name__}: {exc}") from exc
+        if compute_ms > self.deadline_s * 1e3 and self._plan is not None:
+            step = self._fallback(tick, state, compute_ms)
+            self._adopt(tick, action, diag)  # late, but the newest plan for later ticks
+            return step
+        self._adopt(tick, action, diag)
+        return self._fresh(action, state, compute_ms, diag.status)
+
+    def _step_threaded(self, tick: int, obs: np.ndarray, state: np.ndarray) -> PolicyStep:
+        assert self._pool is not None
+        if self._pending is not None:  # a call that missed an earlier deadline
+            submitted, future = self._pending
+            if not future.done():
+                return self._fallback(tick, state, float("nan"))
+            self._pending = None
+            action, diag, _ = self._result(future)
+            self._adopt(submitted, action, diag)  # late: its plan, from where we are now
+        future = self._pool.submit(self._call, obs)
+        self._pending = (tick, future)
+        try:
+            action, diag, compute_ms = self._result(future, timeout=self.deadline_s)
+        except concurrent.futures.TimeoutError:
+            return self._fallback(tick, state, float("nan"))
+        self._pending = None
+        self._adopt(tick, action, diag)
+        return self._fresh(action, state, compute_ms, diag.status)
+
+    def _result(
+        self, future: concurrent.futures.Future, timeout: float | None = None
+    ) -> tuple[np.ndarray, PolicyDiagnostics, float]:
+        try:
+            return future.result(timeout=timeout)
+        except concurrent.futures.TimeoutError:
+            raise
+        except Exception as exc:
+            self._pending = None
+            raise PolicyError(f"the policy raised {type(exc).__name__}: {exc}") from exc
+
+    def _fresh(self, action: np.ndarray, state: np.ndarray, compute_ms: float,
+               status: str) -> PolicyStep:
+        target = action_to_target(action, self.control, state, self.params, self._step)
+        self._last_target = target
+        return PolicyStep(target, action, compute_ms, overrun=False, status=status)
+
+    def _fallback(self, tick: int, state: np.ndarray, compute_ms: float) -> PolicyStep:
+        plan = self._plan
+        if plan is not None and plan.controls_rpm is not None:
+            offset = tick - plan.tick
+            if 0 <= offset < len(plan.controls_rpm):
+                target = predict_attitude_command(
+                    state, plan.controls_rpm[offset], self._step, self.params
+                )
+                self._last_target = target
+                return PolicyStep(target, None, compute_ms, True, "fallback_plan")
+        if self._last_target is not None:
+            return PolicyStep(self._last_target, None, compute_ms, True, "fallback_hold")
+        if plan is not None:
+            target = action_to_target(plan.action, self.control, state, self.params, self._step)
+            return PolicyStep(target, plan.action, compute_ms, True, "fallback_action")
+        # Nothing at all yet: hover level at the model's weight.
+        target = AttitudeCommand(0.0, 0.0, 0.0, self.params.weight_n)
+        return PolicyStep(target, None, compute_ms, True, "fallback_hover")
+
+    def close(self) -> None:
+        """Stop the worker thread (a call in progress finishes in the background)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,417 @@
+"""The cflib link and the flight against ``MagicMock(spec=Crazyflie)``, as cflib's tests do it.
+
+Real ``Caller`` callbacks, real ``LogConfig`` objects, patched ``time.sleep`` (a fake
+clock). A toy point-mass drone answers the setpoints with ``stateEstimateZ`` packets
+encoded like the firmware's and decoded by the link's own decoder.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from unittest.mock import MagicMock, call, patch
+
+import numpy as np
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.commander import Commander
+from cflib.crazyflie.link_statistics import LinkStatistics
+from cflib.crazyflie.log import Log, LogConfig
+from cflib.crazyflie.param import Param
+from cflib.crazyflie.supervisor import Supervisor
+from cflib.utils.callbacks import Caller
+
+from cf_overtake import quaternion as quat
+from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action
+from cf_overtake.envs.scenarios import make_scenario
+from cf_overtake.hardware import cflib_link
+from cf_overtake.hardware.cflib_link import CflibLink, find_crazyflies, make_state_log_config
+from cf_overtake.hardware.conversions import (
+    STATE_ESTIMATE_VARIABLES,
+    AttitudeSetpoint,
+    command_to_thrust,
+    encode_state_estimate,
+    log_block_size_bytes,
+)
+from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
+from cf_overtake.hardware.link import LinkConnectionError, NoRadioError
+from cf_overtake.hardware.supervisor import LowBatteryError
+from cf_overtake.params import DEFAULT_PARAMS
+from cf_overtake.policies.base import PolicyDiagnostics
+
+URI = "radio://0/80/2M/E7E7E7E7E7"
+P = DEFAULT_PARAMS
+
+
+class ToyDrone:
+    """A point mass that follows the commanded attitude at once; ground at z = 0."""
+
+    def __init__(self) -> None:
+        self.p = np.zeros(3)
+        self.v = np.zeros(3)
+        self.attitude = (0.0, 0.0)
+        self.thrust_n = 0.0
+        self.rng = np.random.default_rng(0)
+
+    def command(self, roll_deg: float, pitch_deg: float, yawrate: float, thrust: int) -> None:
+        self.attitude = (math.radians(roll_deg), math.radians(pitch_deg))
+        self.thrust_n = command_to_thrust(thrust)
+
+    def stop(self) -> None:
+        self.thrust_n = 0.0
+
+    def advance(self, dt: float) -> None:
+        q = quat.from_euler(*self.attitude, 0.0)
+        accel = quat.rotation_matrix(q) @ np.array([0, 0, self.thrust_n / P.mass_kg])
+        accel[2] -= P.gravity_mps2
+        self.v += accel * dt
+        self.p += self.v * dt
+        if self.p[2] <= 0.0:
+            self.p[2], self.v[:] = 0.0, 0.0
+
+    def packet(self) -> dict[str, int]:
+        q = quat.from_euler(*self.attitude, 0.0)
+        state = np.concatenate([self.p, q, quat.rotation_matrix(q).T @ self.v, np.zeros(3)])
+        state[10:13] = self.rng.normal(0.0, 0.005, 3)  # gyro noise: packets always change
+        return encode_state_estimate(state)
+
+
+class FakeClock:
+    """Replaces cflib_link's ``time``: sleep advances the clock and runs the toy drone."""
+
+    def __init__(self, rig: Rig) -> None:
+        self.t = 100.0
+        self.rig = rig
+        self.interrupt_at: list[float] = []
+
+    def monotonic(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        end = self.t + max(seconds, 0.0)
+        while self.t < end - 1e-12:
+            step = min(0.002, end - self.t)
+            self.t += step
+            self.rig.tick(self.t, step)
+        if self.interrupt_at and self.t >= self.interrupt_at[0]:
+            self.interrupt_at.pop(0)
+            raise KeyboardInterrupt
+
+
+class Rig:
+    """The mocked Crazyflie, its log blocks and the toy drone behind them."""
+
+    def __init__(self, vbat: float = 3.9) -> None:
+        self.drone = ToyDrone()
+        self.vbat = vbat
+        self.clock = FakeClock(self)
+        self.configs: list[LogConfig] = []
+        self.setpoint_times: list[float] = []
+        self.next_log_t = 0.0
+        self.next_bat_t = 0.0
+        self.lose_link_at = math.inf
+        cf = MagicMock(spec=Crazyflie)
+        cf.connected = Caller()
+        cf.connection_failed = Caller()
+        cf.connection_lost = Caller()
+        cf.disconnected = Caller()
+        cf.fully_connected = Caller()
+        cf.link = None  # LogConfig.start() sends nothing without a link
+        cf.commander = MagicMock(spec=Commander)
+        cf.supervisor = MagicMock(spec=Supervisor)
+        cf.param = MagicMock(spec=Param)
+        cf.log = MagicMock(spec=Log)
+        cf.link_statistics = MagicMock(spec=LinkStatistics)
+        cf.link_statistics.link_quality_updated = Caller()
+        cf.link_statistics.latency_updated = Caller()
+        cf.open_link.side_effect = lambda uri: cf.connected.call(uri)
+        cf.log.add_config.side_effect = self._add_config
+        cf.commander.send_setpoint.side_effect = self._setpoint
+        cf.commander.send_stop_setpoint.side_effect = lambda: self.drone.stop()
+        self.cf = cf
+        self.calls = MagicMock()  # one parent to see the order of everything
+        self.calls.attach_mock(cf.commander, "commander")
+        self.calls.attach_mock(cf.supervisor, "supervisor")
+        self.calls.attach_mock(cf.close_link, "close_link")
+
+    def _add_config(self, config: LogConfig) -> None:
+        config.cf = self.cf
+        config.valid = True
+        self.configs.append(config)
+
+    def _setpoint(self, roll: float, pitch: float, yawrate: float, thrust: int) -> None:
+        self.setpoint_times.append(self.clock.t)
+        self.drone.command(roll, pitch, yawrate, thrust)
+
+    def tick(self, t: float, dt: float) -> None:
+        self.drone.advance(dt)
+        if t >= self.lose_link_at:
+            self.lose_link_at = math.inf
+            self.cf.connection_lost.call(URI, "Too many packets lost")
+        if not self.configs:
+            return
+        state_config, battery_config = self.configs
+        if t >= self.next_log_t:
+            self.next_log_t = t + 0.02
+            state_config.data_received_cb.call(int(t * 1e3), self.drone.packet(), state_config)
+        if t >= self.next_bat_t:
+            self.next_bat_t = t + 0.1
+            battery_config.data_received_cb.call(int(t * 1e3), {"pm.vbat": self.vbat},
+                                                 battery_config)
+
+    def link(self) -> CflibLink:
+        return CflibLink(URI, crazyflie=self.cf, probe=False)
+
+    def names(self) -> list[str]:
+        """The order of calls: 'supervisor.send_arming_request', 'commander.send_setpoint', ..."""
+        return [c[0] for c in self.calls.mock_calls]
+
+
+class HoverPolicy:
+    """A policy that asks for a level hover; raises what it is told to at call n."""
+
+    def __init__(self, raise_at: int | None = None,
+                 exc: BaseException | None = None) -> None:
+        self.calls = 0
+        self.raise_at = raise_at
+        self.exc = exc or RuntimeError("solver exploded")
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        if self.raise_at is not None and self.calls == self.raise_at:
+            raise self.exc
+        return attitude_to_action(AttitudeCommand(0.0, 0.0, 0.0, P.weight_n), P)
+
+    @property
+    def diagnostics(self) -> PolicyDiagnostics:
+        return PolicyDiagnostics(compute_ms=0.1)
+
+
+CONFIG = FlightConfig(threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5,
+                      settle_tolerance_m=0.08)
+
+
+def _fly(rig: Rig, policy: HoverPolicy | None = None, config: FlightConfig = CONFIG):
+    with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        return fly(link, policy or HoverPolicy(), make_scenario("seed"), config)
+
+
+def _assert_ends_with_stop_notify_close(rig: Rig) -> None:
+    names = rig.names()
+    assert names[-3:] == [
+        "commander.send_stop_setpoint",
+        "commander.send_notify_setpoint_stop",
+        "close_link",
+    ], names[-6:]
+    assert names.count("commander.send_stop_setpoint") == 1
+    stop_index = names.index("commander.send_stop_setpoint")
+    assert "commander.send_setpoint" not in names[stop_index:]
+
+
+# ---------------------------------------------------------------------- connection
+
+
+def test_open_selects_ekf_and_pid_and_logs_one_22_byte_block_at_50_hz() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock), rig.link():
+        rig.cf.open_link.assert_called_once_with(URI)
+        rig.cf.param.set_value.assert_any_call("stabilizer.estimator", "2")
+        rig.cf.param.set_value.assert_any_call("stabilizer.controller", "1")
+        state_config = rig.configs[0]
+        assert [(v.name, v.fetch_as_string) for v in state_config.variables] == list(
+            STATE_ESTIMATE_VARIABLES
+        )
+        assert state_config.period_in_ms == 20
+        assert log_block_size_bytes(STATE_ESTIMATE_VARIABLES) == 22 <= LogConfig.MAX_LEN
+        assert [v.name for v in rig.configs[1].variables] == ["pm.vbat"]
+    rig.cf.close_link.assert_called_once()
+
+
+def test_state_log_period_must_be_a_multiple_of_10_ms() -> None:
+    with pytest.raises(ValueError, match="steps of 10"):
+        make_state_log_config(25)
+
+
+def test_known_packet_through_the_link_gives_the_known_state() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        packet = {name: 0 for name, _ in STATE_ESTIMATE_VARIABLES}
+        packet.update({"stateEstimateZ.x": 250, "stateEstimateZ.z": 480,
+                       "stateEstimateZ.quat": 0xC0000000, "stateEstimateZ.ratePitch": 100})
+        rig.configs[0].data_received_cb.call(1234, packet, rig.configs[0])
+        estimate = link.latest_estimate()
+        assert estimate is not None
+        np.testing.assert_allclose(estimate.state[:3], [0.25, 0.0, 0.48])
+        np.testing.assert_allclose(estimate.state[3:7], [1, 0, 0, 0])
+        assert estimate.state[11] == pytest.approx(-0.1)  # ratePitch = -gyro.y
+        assert estimate.received_s == rig.clock.t
+
+
+def test_link_statistics_feed_latency_and_packet_loss() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        rig.cf.link_statistics.latency_updated.call(7.5)
+        rig.cf.link_statistics.link_quality_updated.call(80.0)
+        stats = link.stats()
+        assert stats.latency_ms == 7.5
+        assert stats.packet_loss == pytest.approx(0.2)
+
+
+def test_connection_that_never_answers_times_out_with_a_message() -> None:
+    cf = Rig().cf
+    cf.open_link.side_effect = None  # no callback ever
+    link = CflibLink(URI, crazyflie=cf, probe=False, connect_timeout_s=0.05)
+    start = time.monotonic()
+    with pytest.raises(LinkConnectionError, match="no answer"):
+        link.open()
+    assert time.monotonic() - start < 2.0
+
+
+def test_connection_failure_message_is_one_line() -> None:
+    cf = Rig().cf
+    cf.open_link.side_effect = lambda uri: cf.connection_failed.call(
+        uri, "Couldn't load link driver: Cannot find a Crazyradio Dongle\n\nTraceback ..."
+    )
+    with pytest.raises(LinkConnectionError) as info:
+        CflibLink(URI, crazyflie=cf, probe=False).open()
+    assert "Crazyradio" in str(info.value) and "Traceback" not in str(info.value)
+
+
+# ---------------------------------------------------------------------- no radio
+
+
+def test_no_radio_on_this_machine_is_a_clear_error_pointing_to_sim() -> None:
+    with pytest.raises(NoRadioError, match="--sim"):
+        find_crazyflies(URI, timeout_s=10.0)
+
+
+@pytest.mark.parametrize("behaviour", ["empty", "raises", "hangs"])
+def test_scan_that_returns_nothing_raises_or_hangs_gives_no_radio_error(behaviour: str) -> None:
+    release = threading.Event()
+
+    def scan(address: int | None = None) -> list:
+        if behaviour == "raises":
+            raise Exception("Cannot find a Crazyradio Dongle")
+        if behaviour == "hangs":
+            release.wait(5.0)
+        return []
+
+    with patch("cflib.crtp.scan_interfaces", side_effect=scan):
+        start = time.monotonic()
+        with pytest.raises(NoRadioError, match="--sim"):
+            find_crazyflies(URI, timeout_s=0.2)
+        assert time.monotonic() - start < 2.0
+    release.set()
+
+
+# ---------------------------------------------------------------------- the flight
+
+
+def test_flight_sequence_arm_unlock_stream_at_50_hz_land_stop_notify_close() -> None:
+    rig = Rig()
+    result = _fly(rig)
+    assert result.outcome == Outcome.LANDED, result.reason
+    names = rig.names()
+    assert names[0] == "supervisor.send_arming_request"
+    assert rig.calls.mock_calls[0] == call.supervisor.send_arming_request(True)
+    assert rig.calls.mock_calls[1] == call.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+    stream = [c for c in rig.calls.mock_calls[2:] if c[0] == "commander.send_setpoint"]
+    assert all(c.args[3] > 0 for c in stream[:10])  # climbing after the unlock
+    gaps = np.diff(rig.setpoint_times[1:])
+    assert np.median(gaps) == pytest.approx(0.02, abs=1e-6)
+    assert gaps.max() <= 0.02 + 1e-6  # never near the firmware's 500 ms watchdog
+    _assert_ends_with_stop_notify_close(rig)
+    assert result.policy_ticks > 0
+    assert rig.drone.p[2] < CONFIG.motors_off_height_m  # motors off just above the ground
+
+
+def test_policy_exception_lands_then_stop_notify_close() -> None:
+    rig = Rig()
+    result = _fly(rig, HoverPolicy(raise_at=5))
+    assert result.outcome == Outcome.LANDED
+    assert "solver exploded" in result.reason
+    _assert_ends_with_stop_notify_close(rig)
+
+
+def test_ctrl_c_lands_then_stop_notify_close() -> None:
+    rig = Rig()
+    result = _fly(rig, HoverPolicy(raise_at=10, exc=KeyboardInterrupt()))
+    assert result.interrupted and result.outcome == Outcome.LANDED
+    assert "Ctrl-C" in result.reason
+    _assert_ends_with_stop_notify_close(rig)
+
+
+def test_second_ctrl_c_stops_at_once_and_still_sends_stop_notify_close() -> None:
+    rig = Rig()
+    rig.clock.interrupt_at = [103.0, 103.2]  # during take-off, then during the landing
+    with pytest.raises(KeyboardInterrupt):
+        _fly(rig)
+    _assert_ends_with_stop_notify_close(rig)
+
+
+def test_exception_in_the_link_still_sends_stop_notify_close() -> None:
+    rig = Rig()
+    count = {"n": 0}
+
+    def flaky(*args: float) -> None:
+        count["n"] += 1
+        if count["n"] == 50:
+            raise OSError("USB transfer failed")
+        rig._setpoint(*args)
+
+    rig.cf.commander.send_setpoint.side_effect = flaky
+    with pytest.raises(OSError, match="USB"):
+        _fly(rig)
+    _assert_ends_with_stop_notify_close(rig)
+
+
+def test_connection_lost_stops_streaming_through_stop_notify() -> None:
+    rig = Rig()
+    rig.lose_link_at = 103.0
+    result = _fly(rig)
+    assert result.outcome == Outcome.LINK_LOST
+    assert max(rig.setpoint_times) <= 103.0 + 0.02
+    _assert_ends_with_stop_notify_close(rig)
+
+
+def test_low_battery_refuses_take_off_without_commanding_anything() -> None:
+    rig = Rig(vbat=3.1)
+    with pytest.raises(LowBatteryError, match="3.10 V"):
+        _fly(rig)
+    assert rig.names() == ["close_link"]
+
+
+def test_dry_run_never_commands_the_motors() -> None:
+    rig = Rig()
+    config = FlightConfig(threaded_policy=False, dry_run=True, dry_run_s=0.5)
+    result = _fly(rig, config=config)
+    assert result.outcome == Outcome.DRY_RUN
+    assert rig.names() == ["close_link"]
+    assert len(result.log) == 25
+    assert all(r.setpoint is not None for r in result.log.records)  # what it would send
+
+
+def test_setpoint_reaches_cflib_in_its_units() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        link.send_setpoint(AttitudeSetpoint(1.5, -2.0, 30.0, 40000))
+        link.send_stop()
+    assert rig.calls.mock_calls[:3] == [
+        call.commander.send_setpoint(1.5, -2.0, 30.0, 40000),
+        call.commander.send_stop_setpoint(),
+        call.commander.send_notify_setpoint_stop(),
+    ]
+
+
+def test_fake_clock_is_what_the_link_sleeps_on() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock):
+        link = rig.link()
+        t = link.now()
+        link.sleep_until(t + 0.5)
+        assert link.now() == pytest.approx(t + 0.5)
+
