@@ -150,6 +150,7 @@ class SafetySupervisor:
         self._last_fresh_s: float | None = None
         self._stale = False
         self._link_lost = False
+        self._in_breach = False
 
     def preflight(self, vbat_v: float | None) -> None:
         """Refuse take-off on a low or unknown battery (raises :class:`LowBatteryError`)."""
@@ -219,13 +220,17 @@ class SafetySupervisor:
         position = estimate.state[:3]
         breach = self.config.geofence.breach(position, check_floor=check_floor)
         if breach:
-            self.counters.geofence += 1
+            if not self._in_breach:
+                self._in_breach = True
+                self.counters.geofence += 1
             if position[2] < self.config.stop_below_m:
                 return Verdict(SafetyAction.STOP, f"geofence: {breach}, already low")
             return Verdict(SafetyAction.LAND, f"geofence: {breach}")
+        self._in_breach = False
 
         if vbat_v is not None and vbat_v < self.config.vbat_critical_v:
-            self.counters.battery += 1
+            if self.counters.battery == 0:  # one event: it does not recover in flight
+                self.counters.battery = 1
             return Verdict(
                 SafetyAction.LAND,
                 f"battery {vbat_v:.2f} V below {self.config.vbat_critical_v:.2f} V",
