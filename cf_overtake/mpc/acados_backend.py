@@ -17,7 +17,7 @@ import json
 import logging
 import os
 import time
-from ctypes import POINTER, c_char_p, c_double, c_int, c_void_p
+from ctypes import c_char_p, c_int, c_void_p
 from pathlib import Path
 from typing import Any
 
@@ -145,10 +145,11 @@ class _FastIO:
 
     ``AcadosOcpSolver.set/get`` re-declare ctypes signatures and query dimensions on
     every call (~10 us each; ~100 calls per step cost more than the solve itself), so
-    the few C entry points the hot path needs are bound once here.
+    the few C entry points the hot path needs are bound once here, and they read and
+    write preallocated NumPy buffers through precomputed row addresses.
     """
 
-    def __init__(self, solver: Any, n_stages: int) -> None:
+    def __init__(self, solver: Any, N: int) -> None:
         lib = solver.shared_lib
         self._cfg, self._dims = solver.nlp_config, solver.nlp_dims
         self._in, self._out, self._capsule = solver.nlp_in, solver.nlp_out, solver.capsule
@@ -160,37 +161,55 @@ class _FastIO:
         for fn in (self._out_set, self._out_get, self._cost_set, self._con_set):
             fn.argtypes = args6
         self._params = getattr(lib, f"{solver.model_name}_acados_update_params")
-        self._params.argtypes = [c_void_p, c_int, POINTER(c_double), c_int]
+        self._params.argtypes = [c_void_p, c_int, c_void_p, c_int]
         self._params.restype = c_int
-        self.n_stages = n_stages
+        self.N = N
+        # Buffers: initial guesses and parameters in, solution out, x0 for the bounds.
+        self.x_in = np.zeros((N + 1, NX))
+        self.u_in = np.zeros((N, NU))
+        self.p_in = np.zeros((N + 1, 3))
+        self.x_out = np.zeros((N + 1, NX))
+        self.u_out = np.zeros((N, NU))
+        self.x0 = np.zeros(NX)
+        self._rows = {name: _row_addresses(getattr(self, name)) for name in
+                      ("x_in", "u_in", "p_in", "x_out", "u_out")}  # fmt: skip
+        self._x0_addr = c_void_p(self.x0.ctypes.data)
 
-    @staticmethod
-    def _ptr(a: np.ndarray) -> c_void_p:
-        return c_void_p(a.ctypes.data)
+    def push(self) -> None:
+        """Send x_in, u_in, p_in and x0 (as the stage-0 bounds) to the solver."""
+        cfg, dims, out, N = self._cfg, self._dims, self._out, self.N
+        xr, ur, pr = self._rows["x_in"], self._rows["u_in"], self._rows["p_in"]
+        for k in range(N):
+            self._out_set(cfg, dims, out, k, b"x", xr[k])
+            self._out_set(cfg, dims, out, k, b"u", ur[k])
+            if self._params(self._capsule, k, pr[k], 3) != 0:
+                raise RuntimeError(f"acados rejected the parameters of stage {k}")
+        self._out_set(cfg, dims, out, N, b"x", xr[N])
+        if self._params(self._capsule, N, pr[N], 3) != 0:
+            raise RuntimeError(f"acados rejected the parameters of stage {N}")
+        self._con_set(cfg, dims, self._in, 0, b"lbx", self._x0_addr)
+        self._con_set(cfg, dims, self._in, 0, b"ubx", self._x0_addr)
 
-    def set_out(self, stage: int, field: bytes, value: np.ndarray) -> None:
-        """Initial guess of x or u at a stage (value float64, contiguous)."""
-        self._out_set(self._cfg, self._dims, self._out, stage, field, self._ptr(value))
-
-    def get_out(self, stage: int, field: bytes, into: np.ndarray) -> None:
-        """Copy x or u of a stage into a preallocated float64 array."""
-        self._out_get(self._cfg, self._dims, self._out, stage, field, self._ptr(into))
+    def pull(self) -> None:
+        """Copy the solver's x and u into x_out, u_out."""
+        cfg, dims, out, N = self._cfg, self._dims, self._out, self.N
+        xr, ur = self._rows["x_out"], self._rows["u_out"]
+        for k in range(N):
+            self._out_get(cfg, dims, out, k, b"x", xr[k])
+            self._out_get(cfg, dims, out, k, b"u", ur[k])
+        self._out_get(cfg, dims, out, N, b"x", xr[N])
 
     def set_cost(self, stage: int, field: bytes, value: np.ndarray) -> None:
-        """Cost data (e.g. b"yref") of a stage."""
-        self._cost_set(self._cfg, self._dims, self._in, stage, field, self._ptr(value))
-
-    def set_constraint(self, stage: int, field: bytes, value: np.ndarray) -> None:
-        """Constraint data (e.g. b"lbx") of a stage."""
-        self._con_set(self._cfg, self._dims, self._in, stage, field, self._ptr(value))
-
-    def set_params(self, stage: int, value: np.ndarray) -> None:
-        """Model parameters (the obstacle position) of a stage."""
-        status = self._params(
-            self._capsule, stage, value.ctypes.data_as(POINTER(c_double)), value.shape[0]
+        """Cost data (e.g. b"yref") of a stage (value float64, contiguous)."""
+        self._cost_set(
+            self._cfg, self._dims, self._in, stage, field, c_void_p(value.ctypes.data)
         )
-        if status != 0:
-            raise RuntimeError(f"acados rejected the parameters of stage {stage}")
+
+
+def _row_addresses(buffer: np.ndarray) -> list[c_void_p]:
+    """Addresses of the rows of a C-contiguous float64 array."""
+    base, stride = buffer.ctypes.data, buffer.strides[0]
+    return [c_void_p(base + k * stride) for k in range(buffer.shape[0])]
 
 
 class AcadosRtiBackend:
@@ -199,12 +218,15 @@ class AcadosRtiBackend:
     def __init__(self, problem: ProblemData) -> None:
         self.problem = problem
         self._solver = self._load_or_build(problem)
-        self._io = _FastIO(self._solver, problem.N + 1)
+        self._io = _FastIO(self._solver, problem.N)
+        # acados multiplies each stage cost by its time step (0.02 s) but not the terminal
+        # cost; undo that so the OCP is exactly the one IPOPT solves (measured: with the
+        # scaling the terminal cost weighed 50x more and the first controls saturated).
+        one = np.ones(1)
+        for k in range(problem.N):
+            self._io.set_cost(k, b"scaling", one)
         self._first = True
         self._yref_target: np.ndarray | None = None
-        N = problem.N
-        self._X = np.zeros((N + 1, NX))
-        self._U = np.zeros((N, NU))
 
     @staticmethod
     def _load_or_build(problem: ProblemData) -> Any:
@@ -265,21 +287,14 @@ class AcadosRtiBackend:
         du_guess: np.ndarray,
     ) -> BackendSolution:
         """One RTI step (preparation + feedback) from the given initial guess."""
-        io, N = self._io, self.problem.N
+        io = self._io
         self._set_target(x_trg)
-        x_guess = np.ascontiguousarray(x_guess, dtype=float)
-        du_guess = np.ascontiguousarray(du_guess, dtype=float)
-        obstacle = np.array(obstacle, dtype=float)  # a contiguous copy we may edit
-        obstacle[0] = x0[POS] + _STAGE0_OFFSET_M
-        for k in range(N):
-            io.set_out(k, b"x", x_guess[k])
-            io.set_out(k, b"u", du_guess[k])
-            io.set_params(k, obstacle[k])
-        io.set_out(N, b"x", x_guess[N])
-        io.set_params(N, obstacle[N])
-        x0c = np.ascontiguousarray(x0, dtype=float)
-        io.set_constraint(0, b"lbx", x0c)
-        io.set_constraint(0, b"ubx", x0c)
+        io.x_in[:] = x_guess
+        io.u_in[:] = du_guess
+        io.p_in[:] = obstacle
+        io.p_in[0] = x0[POS] + _STAGE0_OFFSET_M
+        io.x0[:] = x0
+        io.push()
         n_iter = self.problem.config.rti_warmup_iterations if self._first else 1
         status = 0
         for _ in range(n_iter):
@@ -287,16 +302,9 @@ class AcadosRtiBackend:
             if status not in (0, 2):
                 break
         self._first = False
-        X, U = self._X, self._U
-        for k in range(N):
-            io.get_out(k, b"x", X[k])
-            io.get_out(k, b"u", U[k])
-        io.get_out(N, b"x", X[N])
+        io.pull()
+        X, U = io.x_out.copy(), io.u_out.copy()
         ok = status in (0, 2) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
         return BackendSolution(
-            success=ok,
-            states=X.copy(),
-            du=U.copy(),
-            iterations=n_iter,
-            message=f"acados status {status}",
+            success=ok, states=X, du=U, iterations=n_iter, message=f"acados status {status}"
         )

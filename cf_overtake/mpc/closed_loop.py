@@ -56,8 +56,11 @@ class ClosedLoopCase:
     target_m: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def config(self, base: MPCConfig) -> MPCConfig:
-        """base with this case's horizon and obstacle switch."""
-        return base.with_(horizon=self.horizon, obstacle_avoidance=self.obstacle_avoidance)
+        """base with this case's horizon; avoidance only if both the case and base want it."""
+        return base.with_(
+            horizon=self.horizon,
+            obstacle_avoidance=self.obstacle_avoidance and base.obstacle_avoidance,
+        )
 
     def obstacle_prediction(self, t_s: float, N: int, dt_s: float) -> np.ndarray | None:
         """The obstacle's true positions at the N+1 stages from t_s (N+1, 3) (m)."""
@@ -66,26 +69,23 @@ class ClosedLoopCase:
         return np.array([self.obstacle(t_s + k * dt_s) for k in range(N + 1)])
 
 
-# The path from (0, 0, 0.5) to (1, 1, 1) has direction (1, 1, 0.5) / 1.5.
-_PATH_DIR = np.array([1.0, 1.0, 0.5]) / 1.5
+# With the velocity bound on every body axis, the unconstrained optimal path first climbs
+# along the diagonal (s, s, 0.5 + s) until z = 1, then flies level (measured).
+_CLIMB_DIR = np.ones(3) / np.sqrt(3.0)
 
 CASES: tuple[ClosedLoopCase, ...] = (
     ClosedLoopCase("seed_N10", horizon=10, obstacle_avoidance=False, obstacle=None),
     ClosedLoopCase(
         "seed_N20_obstacle", horizon=20, obstacle_avoidance=True, obstacle=_static((0.5, 0.5, 0.5))
     ),
-    # An overtake: the other drone starts a quarter of the way along the straight path
-    # and flies along it at 0.08 m/s for 5 s, then hovers on it (at ~54 % of the way):
-    # the straight path is blocked and the keep-out constraint is active.
+    # An overtake: the other drone flies ahead of the ego on the ego's own optimal path,
+    # from (0.3, 0.3, 0.8) along the climb diagonal at 0.1 m/s for 3 s, then hovers near
+    # the top of the climb: without the constraint the ego would fly through it.
     ClosedLoopCase(
         "moving_obstacle_N20",
         horizon=20,
         obstacle_avoidance=True,
-        obstacle=_linear(
-            tuple(np.array([0.0, 0.0, 0.5]) + 0.375 * np.array([1.0, 1.0, 0.5])),
-            tuple(0.08 * _PATH_DIR),
-            stop_s=5.0,
-        ),
+        obstacle=_linear((0.3, 0.3, 0.8), tuple(0.1 * _CLIMB_DIR), stop_s=3.0),
         duration_s=8.0,
     ),
 )

@@ -15,10 +15,15 @@ R applies to ``du``. That reading is this one parameter; set it to 1 for the lit
 **What we add to the report's OCP, and why.**
 
 - A terminal cost ``terminal_weight * Q`` on zeta_N: without it N = 10 oscillates
-  9-15 cm around the target (FACTS.md §4).
+  9-15 cm around the target (FACTS.md §4). Measured on the model closed loop (N = 10):
+  weight 10 still rings 2-7 cm around the target, 30 settles within ~1 cm, 100 within
+  1 mm after 4.5 s, at +1 % closed-loop cost; we take 100.
 - The velocity and rate bounds are soft (L1 + L2 slack penalties): hard, they make the
   end of the horizon infeasible (three integrations from the rotor speeds) and the
   RTI's QPs fail. The obstacle keep-out stays hard; positions stay hard.
+- A 1 cm margin on the keep-out radius 3d in the OCP: the RTI plans on linearised
+  dynamics and a linearised sphere, and without it the closed loop grazed the sphere
+  by 0.2 mm on the moving-obstacle case (measured).
 """
 
 from __future__ import annotations
@@ -76,7 +81,8 @@ class MPCConfig:
     :param control_scale_rpm: unit of the solver's control deviation from hover (RPM).
     :param terminal_weight: Q_N = terminal_weight * Q on the last state (-); 0 = report.
     :param obstacle_avoidance: impose the keep-out constraint (5).
-    :param safety_margin_m: added to params.safety_radius_m in the constraint (m).
+    :param safety_margin_m: added to params.safety_radius_m in the constraint (m); the
+        keep-out that must hold in closed loop is params.safety_radius_m itself.
     :param slack_l1: L1 penalty on velocity / rate bound violations (per unit).
     :param slack_l2: L2 penalty on velocity / rate bound violations (per unit^2).
     :param solver: one of :class:`SolverName`.
@@ -90,9 +96,9 @@ class MPCConfig:
     q_diag: tuple[float, ...] = REPORT_Q
     r_diag: tuple[float, ...] = REPORT_R
     control_scale_rpm: float = 1000.0
-    terminal_weight: float = 10.0
+    terminal_weight: float = 100.0
     obstacle_avoidance: bool = True
-    safety_margin_m: float = 0.0
+    safety_margin_m: float = 0.01
     slack_l1: float = 1e4
     slack_l2: float = 1e4
     solver: str = SolverName.ACADOS_RTI.value

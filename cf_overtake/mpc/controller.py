@@ -123,13 +123,13 @@ class MPC:
 
         if self.config.obstacle_avoidance:
             gap = float(np.linalg.norm(x0[POS] - obstacle[0]))
-            if gap < self.problem.keepout_radius_m:
+            if gap < self.problem.params.safety_radius_m:
                 return self._fallback(
                     SolveStatus.INSIDE_KEEPOUT,
                     x0,
                     t0,
                     f"start {gap:.3f} m from the obstacle, inside the "
-                    f"{self.problem.keepout_radius_m:.3f} m keep-out sphere",
+                    f"{self.problem.params.safety_radius_m:.3f} m keep-out sphere",
                 )
 
         x_guess, du_guess = self._initial_guess(x0)
