@@ -1,0 +1,143 @@
+"""The two action spaces of CfOvertake-v0 and their maps to physical commands.
+
+Every action is a ``Box(-1, 1, (4,), float32)``.
+
+``rotor_speeds`` (default): a_i -> Omega_i = (a_i + 1) / 2 * U_max (RPM), rotors M1..M4.
+
+``attitude``: the command set of the Crazyflie's ``send_setpoint``, in our frames:
+
+===== ======================= ================================== ====
+index meaning                 map from a in [-1, 1]              unit
+===== ======================= ================================== ====
+0     roll setpoint           a * MAX_TILT_RAD                   rad
+1     pitch setpoint          a * MAX_TILT_RAD                   rad
+2     yaw-rate setpoint       a * MAX_YAW_RATE_RADPS             rad/s
+3     collective thrust       (a + 1) / 2 * params.thrust_max_n  N
+===== ======================= ================================== ====
+
+Roll and pitch are intrinsic Z-Y-X Euler angles (:func:`cf_overtake.quaternion.to_euler`),
+positive by the right-hand rule about body x (forward) and y (left): positive roll
+lowers the right side, positive pitch lowers the nose (and accelerates forward). The
+firmware's legacy pitch and yaw-rate signs are the hardware layer's business.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from cf_overtake.params import CrazyflieParams
+
+__all__ = [
+    "ControlMode",
+    "AttitudeCommand",
+    "MAX_TILT_RAD",
+    "MAX_YAW_RATE_RADPS",
+    "action_to_rpm",
+    "rpm_to_action",
+    "action_to_attitude",
+    "attitude_to_action",
+    "check_action",
+]
+
+MAX_TILT_RAD = math.radians(30.0)
+"""Roll / pitch setpoint at |a| = 1 (rad)."""
+
+MAX_YAW_RATE_RADPS = math.radians(200.0)
+"""Yaw-rate setpoint at |a| = 1 (rad/s): the firmware's limit."""
+
+
+class ControlMode(StrEnum):
+    """What the four action components command."""
+
+    ROTOR_SPEEDS = "rotor_speeds"
+    ATTITUDE = "attitude"
+
+
+@dataclass(frozen=True)
+class AttitudeCommand:
+    """One ``send_setpoint``-like command, SI units, right-hand body frame (FLU).
+
+    :param roll_rad: roll setpoint (rad).
+    :param pitch_rad: pitch setpoint (rad).
+    :param yaw_rate_radps: yaw-rate setpoint (rad/s).
+    :param thrust_n: collective thrust (N).
+    """
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rate_radps: float
+    thrust_n: float
+
+
+_ACTION_TOLERANCE = 1.0 + 1e-6
+
+
+def _finite(name: str, values: np.ndarray) -> np.ndarray:
+    # The sum of floats is finite iff every one is (inf - inf is NaN): one cheap test.
+    if not math.isfinite(sum(values.ravel().tolist())):
+        raise ValueError(f"{name} must be finite, got {values!r}")
+    return values
+
+
+def check_action(action: np.ndarray) -> np.ndarray:
+    """A float64 copy (4,) of ``action`` if it lies in Box(-1, 1, (4,)), else ``ValueError``.
+
+    A tolerance of 1e-6 absorbs float32 rounding; the result is clipped to [-1, 1].
+    """
+    a = np.array(action, dtype=np.float64)
+    if a.shape == (4,):
+        x0, x1, x2, x3 = a.tolist()
+        # Scalar comparisons: ~10x faster than NumPy reductions on 4 numbers; NaN fails them.
+        if -1.0 <= x0 <= 1.0 and -1.0 <= x1 <= 1.0 and -1.0 <= x2 <= 1.0 and -1.0 <= x3 <= 1.0:
+            return a
+        if all(-_ACTION_TOLERANCE <= x <= _ACTION_TOLERANCE for x in (x0, x1, x2, x3)):
+            return np.clip(a, -1.0, 1.0)
+    else:
+        raise ValueError(f"action must have shape (4,), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action contains NaN or inf: {a!r}; actions must be finite in [-1, 1]")
+    raise ValueError(
+        f"action {a!r} is outside the action space Box(-1, 1, (4,)); clip or rescale it"
+    )
+
+
+def action_to_rpm(action: np.ndarray, params: CrazyflieParams) -> np.ndarray:
+    """Rotor speeds Omega_i = (a_i + 1) / 2 * U_max (RPM) (4,)."""
+    a = _finite("rotor-speed action", np.asarray(action, dtype=np.float64))
+    return (a + 1.0) * (0.5 * params.rpm_max)
+
+
+def rpm_to_action(rpm: np.ndarray, params: CrazyflieParams) -> np.ndarray:
+    """The inverse of :func:`action_to_rpm`: a_i = 2 Omega_i / U_max - 1 (float32, 4)."""
+    omega = _finite("rotor speeds", np.asarray(rpm, dtype=np.float64))
+    return (2.0 * omega / params.rpm_max - 1.0).astype(np.float32)
+
+
+def action_to_attitude(action: np.ndarray, params: CrazyflieParams) -> AttitudeCommand:
+    """The attitude command of a normalised action (see the module table)."""
+    a = _finite("attitude action", np.asarray(action, dtype=np.float64))
+    if a.shape != (4,):
+        raise ValueError(f"attitude action must have shape (4,), got {a.shape}")
+    return AttitudeCommand(
+        roll_rad=float(a[0]) * MAX_TILT_RAD,
+        pitch_rad=float(a[1]) * MAX_TILT_RAD,
+        yaw_rate_radps=float(a[2]) * MAX_YAW_RATE_RADPS,
+        thrust_n=(float(a[3]) + 1.0) * 0.5 * params.thrust_max_n,
+    )
+
+
+def attitude_to_action(command: AttitudeCommand, params: CrazyflieParams) -> np.ndarray:
+    """The normalised action of an attitude command (float32, 4); not clipped."""
+    a = np.array(
+        [
+            command.roll_rad / MAX_TILT_RAD,
+            command.pitch_rad / MAX_TILT_RAD,
+            command.yaw_rate_radps / MAX_YAW_RATE_RADPS,
+            2.0 * command.thrust_n / params.thrust_max_n - 1.0,
+        ]
+    )
+    return _finite("attitude command", a).astype(np.float32)
