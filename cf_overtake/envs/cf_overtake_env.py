@@ -1,0 +1,509 @@
+"""CfOvertake-v0: a Crazyflie 2.1 in MuJoCo flies to a target past another drone."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cf_overtake.envs import model as scene
+from cf_overtake.envs.actions import (
+    AttitudeCommand,
+    ControlMode,
+    action_to_attitude,
+    attitude_to_action,
+    check_action,
+    rpm_to_action,
+)
+from cf_overtake.envs.attitude_controller import AttitudeController
+from cf_overtake.envs.events import EventDetector
+from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation, rotate_scalars
+from cf_overtake.envs.realism import (
+    DEFAULT_MOTOR_TIME_CONSTANT_S,
+    DelayLine,
+    DomainRandomization,
+    ObservationNoise,
+)
+from cf_overtake.envs.rewards import RewardConfig, reward_terms
+from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
+
+__all__ = ["CfOvertakeEnv"]
+
+mujoco = scene.mujoco  # imported by the model module, after MUJOCO_GL is defaulted
+
+_RESET_OPTIONS = ("scenario", "jitter_m", *scenario_field_names())
+
+
+class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
+    r"""
+    ## Description
+    A Crazyflie 2.1 (the model of "Optimal drone overtaking using Model Predictive
+    Control", Table I, with its typos corrected: FACTS.md §1) starts hovering and must
+    reach a target while another Crazyflie flies in its way. The ego drone is a MuJoCo
+    free body with four rotor actuators, each giving thrust Ct Omega^2 along body z at
+    its rotor and the reaction torque ±Cd Omega^2 (M1 front-right, M2 back-right, M3
+    back-left, M4 front-left; M1 and M3 counter-clockwise), and no other aerodynamics:
+    the same physics as :mod:`cf_overtake.dynamics`, to which a test pins it. The other
+    drone is moved kinematically along the scenario's path.
+
+    Physics run at 500 Hz and the agent acts at 50 Hz by default.
+
+    ## Action Space
+    `Box(-1, 1, (4,), float32)`. With `control="rotor_speeds"` (default):
+
+    | Num | Action               | Min | Max | Map                              | Unit |
+    |-----|----------------------|-----|-----|----------------------------------|------|
+    | 0   | rotor M1 speed       | -1  | 1   | Omega_1 = (a_0 + 1) / 2 * 22000  | RPM  |
+    | 1   | rotor M2 speed       | -1  | 1   | Omega_2 = (a_1 + 1) / 2 * 22000  | RPM  |
+    | 2   | rotor M3 speed       | -1  | 1   | Omega_3 = (a_2 + 1) / 2 * 22000  | RPM  |
+    | 3   | rotor M4 speed       | -1  | 1   | Omega_4 = (a_3 + 1) / 2 * 22000  | RPM  |
+
+    With `control="attitude"` the command set of the drone's `send_setpoint`, tracked by
+    an onboard-like cascaded attitude / rate PID with the Crazyflie's gains and power
+    distribution at the physics rate (:mod:`cf_overtake.envs.attitude_controller`):
+
+    | Num | Action               | Min | Max | Map                               | Unit  |
+    |-----|----------------------|-----|-----|-----------------------------------|-------|
+    | 0   | roll setpoint        | -1  | 1   | a_0 * 30 deg                      | rad   |
+    | 1   | pitch setpoint       | -1  | 1   | a_1 * 30 deg                      | rad   |
+    | 2   | yaw-rate setpoint    | -1  | 1   | a_2 * 200 deg/s                   | rad/s |
+    | 3   | collective thrust    | -1  | 1   | (a_3 + 1) / 2 * 4 Ct U_max^2      | N     |
+
+    Roll and pitch are Z-Y-X Euler angles, positive by the right-hand rule about body x
+    (forward) and y (left). Actions outside the space or not finite raise `ValueError`.
+
+    ## Observation Space
+    `Box(low, high, (26,), float32)`, built by
+    :func:`cf_overtake.envs.observation.build_observation` (the hardware wrapper uses the
+    same function). Values beyond the bounds are clipped.
+
+    | Num   | Observation                                    | Min  | Max | Unit  |
+    |-------|------------------------------------------------|------|-----|-------|
+    | 0-2   | ego position p (world)                         | -2   | 2   | m     |
+    | 3-5   | target minus ego position (world)              | -4   | 4   | m     |
+    | 6-9   | ego quaternion (qw, qx, qy, qz), qw >= 0       | -1   | 1   | -     |
+    | 10-12 | ego velocity, body frame                       | -20  | 20  | m/s   |
+    | 13-15 | ego body rates                                 | -100 | 100 | rad/s |
+    | 16-18 | obstacle position minus ego position (world)   | -4   | 4   | m     |
+    | 19-21 | obstacle velocity minus ego velocity (world)   | -25  | 25  | m/s   |
+    | 22-25 | previous action                                | -1   | 1   | -     |
+
+    The ego and obstacle states may be delayed (`observation_delay_steps`) and noisy
+    (`obs_noise_std`); the previous action is always the one the agent sent last.
+    `info` carries the truth: `ego_state` (13: p, q, body v, omega), `obstacle_pos`,
+    `obstacle_vel` (world), `target_pos`, `separation_m` (centre to centre),
+    `distance_to_target_m`, `rotor_rpm` (mean applied this step), `time_s`, `is_success`,
+    `collision`, `out_of_bounds`, `floor_contact`, and the reward terms.
+
+    ## Rewards
+    The negative of the report's stage cost (1) with its Q and R (R per kRPM^2),
+    divided by 245 (the position cost at the seed start), plus events
+    (:mod:`cf_overtake.envs.rewards`):
+    *reward = reward_position + reward_attitude + reward_velocity + reward_rate +
+    reward_control + reward_success + reward_collision + reward_crash*,
+    every term in `info`. `reward_success` = +`success_bonus` when the success hold
+    completes; `reward_collision` = -`collision_penalty`; `reward_crash` =
+    -`crash_penalty` on leaving the bounds or touching the floor.
+
+    ## Starting State
+    Hovering level and at rest at the scenario's start (jittered by up to
+    `start_jitter_m` per axis), rotors at the nominal hover speed (and the previous
+    action, the delay buffers and, with lag, the motor states with them). Scenarios
+    (:mod:`cf_overtake.envs.scenarios`): `"seed"` (the report's), `"overtake"`,
+    `"crossing"`, `"random"`; `reset(options=...)` may set `scenario` (a name or a
+    `Scenario`), `jitter_m`, `start_m`, `target_m`, `obstacle_start_m`,
+    `obstacle_velocity_mps` and `obstacle_duration_s`. With `randomize`, mass, inertia,
+    Ct and Cd are drawn anew at every reset (`env.unwrapped.physical_params`).
+
+    ## Episode End
+    ### Termination
+    1. Collision: centre distance to the other drone < 3d = `params.safety_radius_m`
+       (0.138 m), or MuJoCo's collision boxes of the two drones touch.
+    2. Leaving the position bounds: |p_i| > 1.5 m for any axis.
+    3. Touching the floor (the collision box meets the floor plane, or z <= 0).
+    4. Success (if `terminate_on_success`): within `success_radius_m` (5 cm) of the
+       target at a speed below `success_speed_mps` (0.05 m/s) for `success_hold_s`
+       (0.2 s) in a row; `info["is_success"]` is True on that step.
+
+    Contacts are detected at the control rate and end the episode; they are not
+    simulated (no bounce).
+
+    ### Truncation
+    By the TimeLimit of the registration: 500 steps (10 s at 50 Hz).
+
+    ## Arguments
+    | Parameter                 | Type                | Default            | Description           |
+    |---------------------------|---------------------|--------------------|-----------------------|
+    | `scenario`                | str, Scenario       | `"seed"`           | scenario name or      |
+    |                           |                     |                    | geometry              |
+    | `control`                 | str                 | `"rotor_speeds"`   | or `"attitude"`       |
+    | `physics_dt_s`            | float               | `0.002`            | MuJoCo step (s)       |
+    | `control_dt_s`            | float               | `0.02`             | env step tau_s (s), a |
+    |                           |                     |                    | whole multiple of     |
+    |                           |                     |                    | `physics_dt_s`        |
+    | `motor_time_constant_s`   | float               | `0.0`              | first-order rotor lag |
+    |                           |                     |                    | (s)                   |
+    | `action_delay_steps`      | int                 | `0`                | tau_t, in control     |
+    |                           |                     |                    | steps                 |
+    | `observation_delay_steps` | int                 | `0`                | tau_r, in control     |
+    |                           |                     |                    | steps                 |
+    | `obs_noise_std`           | float or            | `0.0`              | noise std (m, rad,    |
+    |                           | ObservationNoise    |                    | m/s, rad/s)           |
+    | `randomize`               | dict or             | `None`             | ± fractions of        |
+    |                           | DomainRandomization |                    | `mass`, `inertia`,    |
+    |                           |                     |                    | `ct`, `cd`            |
+    | `start_jitter_m`          | float               | `0.0`              | start jitter per axis |
+    |                           |                     |                    | (m)                   |
+    | `params`                  | CrazyflieParams     | `DEFAULT_PARAMS`   | the nominal drone     |
+    | `firmware`                | FirmwareParams      | `DEFAULT_FIRMWARE` | PID gains, motor      |
+    |                           |                     |                    | thrust                |
+    | `success_radius_m`        | float               | `0.05`             | success distance (m)  |
+    | `success_speed_mps`       | float               | `0.05`             | success speed (m/s)   |
+    | `success_hold_s`          | float               | `0.2`              | how long both must    |
+    |                           |                     |                    | hold (s)              |
+    | `terminate_on_success`    | bool                | `True`             | end the episode on    |
+    |                           |                     |                    | success               |
+    | `success_bonus`           | float               | `100.0`            | see Rewards           |
+    | `collision_penalty`       | float               | `100.0`            | see Rewards           |
+    | `crash_penalty`           | float               | `100.0`            | see Rewards           |
+    | `render_mode`             | str or None         | `None`             | `"rgb_array"` or None |
+    | `width`, `height`         | int                 | `320`, `240`       | frame size (pixels)   |
+
+    `env.unwrapped.scenario` and `env.unwrapped.time_s` expose the current scenario and
+    time, so a privileged planner can predict the other drone's true motion.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "seed",
+        control: str | ControlMode = ControlMode.ROTOR_SPEEDS,
+        physics_dt_s: float = 0.002,
+        control_dt_s: float = 0.02,
+        motor_time_constant_s: float = DEFAULT_MOTOR_TIME_CONSTANT_S,
+        action_delay_steps: int = 0,
+        observation_delay_steps: int = 0,
+        obs_noise_std: float | ObservationNoise = 0.0,
+        randomize: DomainRandomization | Mapping[str, float] | None = None,
+        start_jitter_m: float = 0.0,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+        firmware: FirmwareParams = DEFAULT_FIRMWARE,
+        success_radius_m: float = 0.05,
+        success_speed_mps: float = 0.05,
+        success_hold_s: float = 0.2,
+        terminate_on_success: bool = True,
+        success_bonus: float = 100.0,
+        collision_penalty: float = 100.0,
+        crash_penalty: float = 100.0,
+        render_mode: str | None = None,
+        width: int = 320,
+        height: int = 240,
+    ) -> None:
+        self.control = _control_mode(control)
+        self._rotor_mode = self.control is ControlMode.ROTOR_SPEEDS
+        self.params = params
+        self.n_substeps = _substeps(physics_dt_s, control_dt_s)
+        self.physics_dt_s, self.control_dt_s = float(physics_dt_s), float(control_dt_s)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode {render_mode!r} not supported; use None or 'rgb_array' (offscreen)"
+            )
+        if not (int(width) > 0 and int(height) > 0):
+            raise ValueError(f"width and height must be positive pixels, got {width}x{height}")
+        self.render_mode, self.width, self.height = render_mode, int(width), int(height)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt_s)}
+        for name, value in (
+            ("start_jitter_m", start_jitter_m),
+            ("success_radius_m", success_radius_m),
+            ("success_speed_mps", success_speed_mps),
+            ("success_hold_s", success_hold_s),
+        ):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.terminate_on_success = bool(terminate_on_success)
+        self._reward_config = RewardConfig(success_bonus, collision_penalty, crash_penalty)
+
+        self._scenario_spec = scenario
+        self._start_jitter_m = float(start_jitter_m)
+        self._scenario = _make_scenario(
+            scenario, self._start_jitter_m, {}, np.random.default_rng(0)
+        )
+        self._randomization = DomainRandomization.coerce(randomize)
+        self._noise = ObservationNoise.coerce(obs_noise_std)
+        self._noisy = self._noise.active
+        self._action_delay: DelayLine[np.ndarray] = DelayLine(action_delay_steps)
+        self._observation_delay: DelayLine[tuple[Any, ...]] = DelayLine(observation_delay_steps)
+
+        self._model, self._ids = scene.load_scene(
+            params, physics_dt_s, motor_time_constant_s, (self.width, self.height)
+        )
+        self._data = mujoco.MjData(self._model)
+        # Views into MjData's buffers, fetched once (each attribute access builds a new view).
+        self._qpos, self._qvel, self._ctrl = self._data.qpos, self._data.qvel, self._data.ctrl
+        self._obstacle_mocap_pos = self._data.mocap_pos[self._ids.obstacle_mocap]
+        self._events = EventDetector(
+            self._model,
+            self._data,
+            self._ids,
+            params,
+            success_radius_m,
+            success_speed_mps,
+            max(1, round(success_hold_s / self.control_dt_s)),
+        )
+        self._controller = AttitudeController(params, firmware, self.physics_dt_s)
+        self._physical_params = params
+        self._hover_rpm = params.hover_rpm
+        if self.control is ControlMode.ROTOR_SPEEDS:
+            hover_action = rpm_to_action(np.full(4, self._hover_rpm), params)
+        else:
+            hover = AttitudeCommand(0.0, 0.0, 0.0, params.weight_n)
+            hover_action = attitude_to_action(hover, params)
+        self._hover_action = hover_action.astype(np.float64)
+        self._renderer: Any = None
+
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self._steps = 0
+        self._target = np.array(self._scenario.target_m)
+        self._target_list = self._target.tolist()
+        self._prev_action = self._hover_action
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def scenario(self) -> Scenario:
+        """The current episode's scenario."""
+        return self._scenario
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the reset (s)."""
+        return self._steps * self.control_dt_s
+
+    @property
+    def dt(self) -> float:
+        """Duration of one env step (s)."""
+        return self.control_dt_s
+
+    @property
+    def physical_params(self) -> CrazyflieParams:
+        """The parameters the physics use this episode (randomised, if enabled)."""
+        return self._physical_params
+
+    @property
+    def hover_action(self) -> np.ndarray:
+        """The action that hovers the nominal drone in this control mode (4,)."""
+        return self._hover_action.copy()
+
+    @property
+    def model(self) -> Any:
+        """The compiled ``mujoco.MjModel``."""
+        return self._model
+
+    @property
+    def data(self) -> Any:
+        """The ``mujoco.MjData``."""
+        return self._data
+
+    # ------------------------------------------------------------------ gym API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - set(_RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
+            )
+        spec = options.pop("scenario", self._scenario_spec)
+        jitter_m = float(options.pop("jitter_m", self._start_jitter_m))
+        self._scenario = _make_scenario(spec, jitter_m, options, self.np_random)
+        self._physical_params = (
+            self._randomization.sample(self.params, self.np_random)
+            if self._randomization.active
+            else self.params
+        )
+        scene.set_physical_params(self._model, self._ids, self._physical_params)
+
+        m, d = self._model, self._data
+        mujoco.mj_resetData(m, d)
+        d.qpos[0:3] = self._scenario.start_m
+        d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+        if m.na:  # motors spinning at the nominal hover speed
+            d.act[:] = scene.rotor_ctrl(np.full(4, self._hover_rpm), self.params)
+        self._target = np.array(self._scenario.target_m)
+        self._target_list = self._target.tolist()
+        d.mocap_pos[self._ids.target_mocap] = self._target
+        obstacle_pos, obstacle_vel = self._scenario.obstacle_state(0.0)
+        self._obstacle_mocap_pos[:] = obstacle_pos
+        mujoco.mj_forward(m, d)
+
+        self._steps = 0
+        self._events.reset()
+        self._controller.reset(0.0)
+        self._prev_action = self._hover_action
+        self._action_delay.reset(self._hover_action)
+        state = self._ego_state()
+        self._observation_delay.reset(self._measure(state, obstacle_pos, obstacle_vel))
+        obs = self._observe(state, obstacle_pos, obstacle_vel)
+        info = {
+            "ego_state": np.array(state),
+            "obstacle_pos": obstacle_pos,
+            "obstacle_vel": obstacle_vel,
+            "target_pos": self._target.copy(),
+            "rotor_rpm": np.full(4, self._hover_rpm),
+            "time_s": 0.0,
+            "separation_m": math.dist(state[0:3], obstacle_pos),
+            "distance_to_target_m": math.dist(state[0:3], self._target),
+            "is_success": False,
+            "collision": False,
+            "out_of_bounds": False,
+            "floor_contact": False,
+        }
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = check_action(action)
+        rpm = self._actuate(self._action_delay.push(a))
+        self._prev_action = a
+        self._steps += 1
+        time_s = self._steps * self.control_dt_s
+
+        state = self._ego_state()  # plain floats on the hot path; arrays for the caller
+        obstacle_pos, obstacle_vel = self._scenario.obstacle_state(time_s)
+        self._obstacle_mocap_pos[:] = obstacle_pos
+        ev = self._events.detect(state, obstacle_pos.tolist(), self._target_list)
+        crash = ev.out_of_bounds or ev.floor_contact
+        terms = reward_terms(
+            state,
+            self._target_list,
+            rpm,
+            self._hover_rpm,
+            success=ev.is_success,
+            collision=ev.collision,
+            crash=crash,
+            config=self._reward_config,
+        )
+        reward = sum(terms.values())
+        terminated = ev.collision or crash or (ev.is_success and self.terminate_on_success)
+        obs = self._observe(state, obstacle_pos, obstacle_vel)
+        info = {
+            "ego_state": np.array(state),
+            "obstacle_pos": obstacle_pos,
+            "obstacle_vel": obstacle_vel,
+            "target_pos": self._target.copy(),
+            "rotor_rpm": np.array(rpm),
+            "time_s": time_s,
+            "separation_m": ev.separation_m,
+            "distance_to_target_m": ev.distance_to_target_m,
+            "is_success": ev.is_success,
+            "collision": ev.collision,
+            "out_of_bounds": ev.out_of_bounds,
+            "floor_contact": ev.floor_contact,
+            **terms,
+        }
+        return obs, reward, terminated, False, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (height, width, 3) uint8 from the overview camera."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self._model, self.height, self.width)
+        mujoco.mj_forward(self._model, self._data)  # mocap poses -> body poses
+        self._renderer.update_scene(self._data, camera=scene.CAMERA)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ physics
+    def _actuate(self, action: np.ndarray) -> list[float]:
+        """Run the physics for one control step; return the mean rotor speeds (RPM, 4)."""
+        m, d = self._model, self._data
+        if self._rotor_mode:
+            # action_to_rpm and rotor_ctrl in plain floats (a test pins them equal): on
+            # 4 numbers this is ~4x faster than the NumPy versions, and it runs every step.
+            u0, u1, u2, u3 = ((x + 1.0) * 0.5 for x in action.tolist())  # Omega / U_max
+            self._ctrl[:] = (u0 * u0, u1 * u1, u2 * u2, u3 * u3)
+            mujoco.mj_step(m, d, nstep=self.n_substeps)
+            rpm_max = self.params.rpm_max
+            return [u0 * rpm_max, u1 * rpm_max, u2 * rpm_max, u3 * rpm_max]
+        command = action_to_attitude(action, self.params)
+        rpm_sum = np.zeros(4)
+        for _ in range(self.n_substeps):
+            rpm = self._controller.rotor_speeds(command, self._qpos[3:7], self._qvel[3:6])
+            self._ctrl[:] = scene.rotor_ctrl(rpm, self.params)
+            mujoco.mj_step(m, d)
+            rpm_sum += rpm
+        return (rpm_sum / self.n_substeps).tolist()
+
+    def _ego_state(self) -> list[float]:
+        """The true 13-state (p, q with qw >= 0, body velocity, body rates) as floats."""
+        px, py, pz, qw, qx, qy, qz = self._qpos[0:7].tolist()
+        vx, vy, vz, wx, wy, wz = self._qvel[0:6].tolist()
+        if qw < 0.0:
+            qw, qx, qy, qz = -qw, -qx, -qy, -qz
+        # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
+        bx, by, bz = rotate_scalars(qw, -qx, -qy, -qz, vx, vy, vz)
+        return [px, py, pz, qw, qx, qy, qz, bx, by, bz, wx, wy, wz]
+
+    # ------------------------------------------------------------------ observation
+    def _measure(
+        self, state: list[float], obstacle_pos: np.ndarray, obstacle_vel: np.ndarray
+    ) -> tuple[Any, np.ndarray, np.ndarray]:
+        if self._noisy:
+            return self._noise.apply(np.array(state), obstacle_pos, obstacle_vel, self.np_random)
+        return state, obstacle_pos, obstacle_vel
+
+    def _observe(
+        self, state: list[float], obstacle_pos: np.ndarray, obstacle_vel: np.ndarray
+    ) -> np.ndarray:
+        measured = self._measure(state, obstacle_pos, obstacle_vel)
+        ego, pos, vel = self._observation_delay.push(measured)
+        return build_observation(ego, self._target, pos, vel, self._prev_action)
+
+
+def _make_scenario(
+    spec: str | Scenario, jitter_m: float, overrides: dict[str, Any], rng: np.random.Generator
+) -> Scenario:
+    if isinstance(spec, Scenario):
+        return spec.with_overrides(**overrides) if overrides else spec
+    if isinstance(spec, str):
+        return make_scenario(spec, rng, jitter_m=jitter_m, **overrides)
+    raise TypeError(f"scenario must be a name or a Scenario, got {spec!r}")
+
+
+def _control_mode(control: str | ControlMode) -> ControlMode:
+    try:
+        return ControlMode(control)
+    except ValueError:
+        raise ValueError(
+            f"unknown control mode {control!r}; choose from {[m.value for m in ControlMode]}"
+        ) from None
+
+
+def _substeps(physics_dt_s: float, control_dt_s: float) -> int:
+    for name, value in (("physics_dt_s", physics_dt_s), ("control_dt_s", control_dt_s)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive time step in seconds, got {value!r}")
+    ratio = control_dt_s / physics_dt_s
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-6:
+        raise ValueError(
+            f"control_dt_s ({control_dt_s}) must be a whole multiple of "
+            f"physics_dt_s ({physics_dt_s})"
+        )
+    return n
