@@ -21,9 +21,9 @@ from cflib.crazyflie.log import Log, LogConfig
 from cflib.crazyflie.param import Param
 from cflib.crazyflie.supervisor import Supervisor
 from cflib.utils.callbacks import Caller
+from test_hardware_doubles import HoverPolicy
 
 from cf_overtake import quaternion as quat
-from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action
 from cf_overtake.envs.scenarios import make_scenario
 from cf_overtake.hardware import cflib_link
 from cf_overtake.hardware.cflib_link import CflibLink, find_crazyflies, make_state_log_config
@@ -38,7 +38,6 @@ from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
 from cf_overtake.hardware.link import LinkConnectionError, NoRadioError
 from cf_overtake.hardware.supervisor import LowBatteryError
 from cf_overtake.params import DEFAULT_PARAMS
-from cf_overtake.policies.base import PolicyDiagnostics
 
 URI = "radio://0/80/2M/E7E7E7E7E7"
 P = DEFAULT_PARAMS
@@ -166,29 +165,6 @@ class Rig:
     def names(self) -> list[str]:
         """The order of calls: 'supervisor.send_arming_request', 'commander.send_setpoint', ..."""
         return [c[0] for c in self.calls.mock_calls]
-
-
-class HoverPolicy:
-    """A policy that asks for a level hover; raises what it is told to at call n."""
-
-    def __init__(self, raise_at: int | None = None,
-                 exc: BaseException | None = None) -> None:
-        self.calls = 0
-        self.raise_at = raise_at
-        self.exc = exc or RuntimeError("solver exploded")
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        self.calls += 1
-        if self.raise_at is not None and self.calls == self.raise_at:
-            raise self.exc
-        return attitude_to_action(AttitudeCommand(0.0, 0.0, 0.0, P.weight_n), P)
-
-    @property
-    def diagnostics(self) -> PolicyDiagnostics:
-        return PolicyDiagnostics(compute_ms=0.1)
 
 
 CONFIG = FlightConfig(threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5,

@@ -32,7 +32,7 @@ def level_hover(thrust_n: float) -> AttitudeCommand:
 class HoverController:
     """Position PID -> attitude command, for take-off, hover and landing.
 
-    Acceleration wanted: ``a = kp (p_ref - p) + kd (v_ref - v) + ki int(p_ref - p)``
+    Acceleration wanted: ``a = a_ref + kp (p_ref - p) + kd (v_ref - v) + ki int(p_ref - p)``
     (world frame, m/s^2), clipped; thrust and tilt then follow from ``m (a + g e_z)``.
 
     :param params: mass and gravity.
@@ -67,8 +67,9 @@ class HoverController:
         position_ref_m: np.ndarray,
         velocity_ref_mps: np.ndarray | None = None,
         dt_s: float = 0.02,
+        accel_ref_mps2: np.ndarray | None = None,
     ) -> AttitudeCommand:
-        """The attitude command that drives state (13,) towards the reference (m, m/s)."""
+        """The attitude command that drives state (13,) towards the reference (m, m/s, m/s^2)."""
         q = state[QUAT]
         rotation = quat.rotation_matrix(q)
         velocity_world = rotation @ state[VEL]
@@ -77,7 +78,8 @@ class HoverController:
         lim = self.integral_limit_m_s
         self._integral = np.clip(self._integral + error * dt_s, -lim, lim)
         accel = (
-            np.asarray(self.kp_per_s2) * error
+            (np.zeros(3) if accel_ref_mps2 is None else np.asarray(accel_ref_mps2))
+            + np.asarray(self.kp_per_s2) * error
             + np.asarray(self.kd_per_s) * (v_ref - velocity_world)
             + np.asarray(self.ki_per_s3) * self._integral
         )

@@ -93,7 +93,8 @@ class FlightConfig:
     :param target_tolerance_m: the target counts as reached within this distance (m).
     :param hold_at_target_s: keep the policy flying this long after reaching it (s).
     :param landing_speed_mps: descent speed of the landing reference (m/s).
-    :param motors_off_height_m: stop the motors below this height when landing (m).
+    :param motors_off_height_m: stop the motors below this height above the take-off
+        point when landing (m).
     :param landing_timeout_s: stop the motors after this long landing (s).
     :param blind_descent_mps: descent speed of a landing without feedback (m/s).
     :param blind_brake_tilt_rad: tilt used to cancel the last known horizontal velocity (rad).
@@ -116,7 +117,7 @@ class FlightConfig:
     target_tolerance_m: float = 0.05
     hold_at_target_s: float = 0.5
     landing_speed_mps: float = 0.3
-    motors_off_height_m: float = 0.06
+    motors_off_height_m: float = 0.02
     landing_timeout_s: float = 10.0
     blind_descent_mps: float = 0.3
     blind_brake_tilt_rad: float = math.radians(6.0)
@@ -156,6 +157,12 @@ class FlightResult:
         out["outcome"] = str(self.outcome)
         out["counters"] = asdict(self.counters)
         return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
+
+
+def _smoothstep(tau: float, duration: float) -> tuple[float, float, float]:
+    """Progress s = 3x^2 - 2x^3 of x = tau / duration in [0, 1], ds/dtau, d2s/dtau2."""
+    x = min(max(tau / duration, 0.0), 1.0)
+    return 3 * x**2 - 2 * x**3, 6 * x * (1 - x) / duration, 6 * (1 - 2 * x) / duration**2
 
 
 class _AbortFlightError(Exception):
@@ -254,12 +261,15 @@ class _Flight:
 
     # ------------------------------------------------------------------ the flight
     def wait_first_estimate(self) -> StateEstimate:
+        """Wait for the first estimate and battery reading (raises if no estimate comes)."""
         deadline = self.link.now() + self.config.first_estimate_timeout_s
         while True:
             estimate = self.link.latest_estimate()
-            if estimate is not None:
+            if estimate is not None and self.link.battery_voltage() is not None:
                 return estimate
             if self.link.now() > deadline or self.link.link_lost:
+                if estimate is not None:
+                    return estimate  # the supervisor refuses the missing battery reading
                 raise LinkConnectionError(
                     f"no state estimate within {self.config.first_estimate_timeout_s:.0f} s: "
                     "is the stateEstimateZ log block running?"
@@ -373,18 +383,19 @@ class _Flight:
         tau = t_rel - self.phase_t0
         origin, start = self.takeoff_origin, self.start
         climb = max(start[2] - origin[2], 0.0)
-        t_climb = climb / cfg.takeoff_speed_mps
-        horizontal = float(np.linalg.norm(start[:2] - origin[:2]))
-        t_transit = horizontal / cfg.transit_speed_mps
-        ref, vel = start.copy(), np.zeros(3)
+        t_climb = 1.5 * climb / cfg.takeoff_speed_mps  # smoothstep: peak = 1.5 x mean speed
+        horizontal = start[:2] - origin[:2]
+        t_transit = 1.5 * float(np.linalg.norm(horizontal)) / cfg.transit_speed_mps
+        ref, vel, acc = start.copy(), np.zeros(3), np.zeros(3)
         if tau < t_climb:
-            ref = np.array([origin[0], origin[1], origin[2] + cfg.takeoff_speed_mps * tau])
-            vel[2] = cfg.takeoff_speed_mps
+            s, ds, dds = _smoothstep(tau, t_climb)
+            ref = np.array([origin[0], origin[1], origin[2] + s * climb])
+            vel[2], acc[2] = ds * climb, dds * climb
         elif tau < t_climb + t_transit:
-            s = (tau - t_climb) / t_transit
-            ref = np.array([*(origin[:2] + s * (start[:2] - origin[:2])), start[2]])
-            vel[:2] = (start[:2] - origin[:2]) / t_transit
-        target = self.hover.command(state, ref, vel, cfg.control_dt_s)
+            s, ds, dds = _smoothstep(tau - t_climb, t_transit)
+            ref = np.array([*(origin[:2] + s * horizontal), start[2]])
+            vel[:2], acc[:2] = ds * horizontal, dds * horizontal
+        target = self.hover.command(state, ref, vel, cfg.control_dt_s, acc)
         if tau >= t_climb + t_transit:
             speed = float(np.linalg.norm(state[7:10]))
             if np.linalg.norm(state[:3] - start) < cfg.settle_tolerance_m and speed < 0.1:
@@ -440,33 +451,50 @@ class _Flight:
         cfg = self.config
         tau = t_rel - self.phase_t0
         origin = self.land_origin
-        z_ref = max(origin[2] - cfg.landing_speed_mps * tau, -0.1)
-        ref = np.array([origin[0], origin[1], z_ref])
-        vel = np.array([0.0, 0.0, -cfg.landing_speed_mps if z_ref > -0.1 else 0.0])
-        if state[2] < cfg.motors_off_height_m or tau > cfg.landing_timeout_s:
+        ground = self.takeoff_origin[2]
+        drop = max(origin[2] - ground, 0.0)
+        duration = max(1.5 * drop / cfg.landing_speed_mps, cfg.control_dt_s)
+        s, ds, dds = _smoothstep(tau, duration)
+        ref = np.array([origin[0], origin[1], origin[2] - s * drop])
+        vel, acc = np.array([0.0, 0.0, -ds * drop]), np.array([0.0, 0.0, -dds * drop])
+        if tau > duration:  # press on the ground until the motors go off
+            ref[2] = ground - 0.05
+        if state[2] < ground + cfg.motors_off_height_m or tau > cfg.landing_timeout_s:
             raise _AbortFlightError(Outcome.LANDED, self.result.reason or "landed")
-        return self.hover.command(state, ref, vel, cfg.control_dt_s)
+        return self.hover.command(state, ref, vel, cfg.control_dt_s, acc)
 
     def _blind_profile(self, t_rel: float) -> dict[str, float]:
+        """Plan a landing without feedback from the last fresh estimate, dead-reckoned.
+
+        Level hover keeps the velocity the drone had: its height now is the last one
+        plus vz times the estimate's age. Brake the horizontal velocity with a tilt
+        against it; change the vertical velocity to -blind_descent_mps with 85 % / 115 %
+        of the hover thrust; descend at that speed to the take-off height; motors off.
+        """
+        cfg, g = self.config, self.params.gravity_mps2
         state = self.last_state
-        g = self.params.gravity_mps2
-        z = self.start[2] if state is None else float(state[2])
         v_world = np.zeros(3)
+        z = float(self.start[2])
         if state is not None:
             v_world = quat.rotation_matrix(state[3:7]) @ state[7:10]
+            age = min(self.supervisor.estimate_age_s(self.link.now()), 2.0)
+            z = float(state[2]) + float(v_world[2]) * age
         speed_h = float(np.linalg.norm(v_world[:2]))
-        brake_s = speed_h / (g * math.tan(self.config.blind_brake_tilt_rad))
+        brake_s = speed_h / (g * math.tan(cfg.blind_brake_tilt_rad))
         direction = -v_world[:2] / speed_h if speed_h > 1e-6 else np.zeros(2)
-        accel_s = self.config.blind_descent_mps / (0.15 * g)  # at 85 % of hover thrust
-        fall_m = 0.5 * 0.15 * g * accel_s**2
-        cruise_s = max(z - fall_m, 0.0) / self.config.blind_descent_mps
+        dv = -cfg.blind_descent_mps - float(v_world[2])  # wanted change of vz (m/s)
+        accel = 0.15 * g
+        accel_s = abs(dv) / accel
+        z_after = z + v_world[2] * accel_s + 0.5 * math.copysign(accel, dv) * accel_s**2
+        cruise_s = max(z_after - self.takeoff_origin[2], 0.0) / cfg.blind_descent_mps
         return {
             "t0": t_rel, "brake_s": brake_s, "bx": float(direction[0]),
-            "by": float(direction[1]), "accel_s": accel_s, "end_s": accel_s + cruise_s + 0.3,
+            "by": float(direction[1]), "accel_s": accel_s,
+            "thrust_factor": 0.85 if dv < 0 else 1.15, "end_s": accel_s + cruise_s + 0.3,
         }  # fmt: skip
 
     def _blind_land(self, t_rel: float) -> AttitudeCommand:
-        """Level (or braking) attitude, 85 % then 100 % hover thrust, then motors off."""
+        """Braking then level attitude, 85 % (or 115 %) then 100 % hover thrust, motors off."""
         b = self.blind
         tau = t_rel - b["t0"]
         if tau > b["end_s"]:
@@ -483,7 +511,7 @@ class _Flight:
             ah, ahy = c * ax + s * ay, -s * ax + c * ay
             tilt = self.config.blind_brake_tilt_rad
             pitch, roll = tilt * ah, -tilt * ahy
-        thrust = self.hover_thrust_n * (0.85 if tau < b["accel_s"] else 1.0)
+        thrust = self.hover_thrust_n * (b["thrust_factor"] if tau < b["accel_s"] else 1.0)
         return AttitudeCommand(roll, pitch, 0.0, thrust)
 
     # ------------------------------------------------------------------ dry run / end

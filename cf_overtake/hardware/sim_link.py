@@ -1,0 +1,426 @@
+"""The simulated link: the MuJoCo Crazyflie of CfOvertake-v0 behind an emulated radio.
+
+What is simulated, and where it comes from:
+
+- **the drone**: the env's scene (:func:`cf_overtake.envs.model.load_scene`) and its
+  onboard-like attitude PID (:class:`cf_overtake.envs.attitude_controller.AttitudeController`)
+  at the physics rate (500 Hz), exactly the env's ``attitude`` mode, plus a ground
+  (the env's scene has contacts off): the drone rests on the floor when it is there;
+- **the firmware around it**: arming, the thrust lock (nothing until one zero-thrust
+  setpoint), the stop setpoint, notify-setpoint-stop (locks the thrust again), the
+  commander watchdog (level after ``watchdog_level_s``, motors off and locked after
+  ``watchdog_lock_s``); setpoints are read by the firmware's conventions
+  (:func:`~cf_overtake.hardware.conversions.setpoint_to_attitude`);
+- **the estimator**: the true state with Gaussian noise, sampled every log period,
+  encoded into a ``stateEstimateZ`` packet like ``stabilizer.c`` does (int16 mm, mm/s,
+  mrad/s, ``compress_quaternion``) and decoded on arrival by the very same
+  :func:`~cf_overtake.hardware.conversions.decode_state_estimate` as the real link;
+- **the radio**: uplink latency tau_t and downlink latency tau_r (the report names them
+  but gives no values; we assume 5 ms and 10 ms, a Crazyradio's typical round trip),
+  jitter, independent packet loss each way, in-order delivery, and the faults of
+  :class:`FaultPlan` (link drop, extra loss, a latency spike, a frozen estimator).
+
+The clock is wall time (``realtime=True``: physics stepped lazily up to "now") or the
+simulated time (``--fast``: as fast as possible).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from cf_overtake import quaternion as quat
+from cf_overtake.envs.actions import AttitudeCommand
+from cf_overtake.envs.attitude_controller import AttitudeController
+from cf_overtake.envs.model import load_scene, rotor_ctrl
+from cf_overtake.envs.realism import ObservationNoise
+from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.hardware.conversions import (
+    STATE_ESTIMATE_VARIABLES,
+    AttitudeSetpoint,
+    decode_state_estimate,
+    encode_state_estimate,
+    setpoint_to_attitude,
+)
+from cf_overtake.hardware.link import Link, LinkConnectionError, LinkStats, StateEstimate
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
+
+__all__ = ["RadioModel", "FaultPlan", "SimLinkConfig", "SimLink", "ESTIMATOR_NOISE"]
+
+ESTIMATOR_NOISE = ObservationNoise(
+    position_m=0.001, attitude_rad=0.002, velocity_mps=0.005, rate_radps=0.005
+)
+"""Default noise of the simulated EKF output: a real estimate moves by >= 1 LSB per packet."""
+
+
+@dataclass(frozen=True)
+class RadioModel:
+    """The radio between the host and the drone.
+
+    :param uplink_latency_s: tau_t, host -> drone (s).
+    :param downlink_latency_s: tau_r, drone -> host (s).
+    :param jitter_s: standard deviation of a random extra delay >= 0 (s).
+    :param packet_loss: probability that a packet is lost, each way (-).
+    :param link_loss_detect_s: cflib's ``connection_lost`` after this long without an
+        acknowledged packet (100 missed ACKs of the radio driver's polling) (s).
+    """
+
+    uplink_latency_s: float = 0.005
+    downlink_latency_s: float = 0.010
+    jitter_s: float = 0.001
+    packet_loss: float = 0.0
+    link_loss_detect_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """Faults to inject, at simulated times counted from the link's opening (s).
+
+    :param link_drop_at_s: every packet lost from this time on, both ways.
+    :param packet_loss: extra loss probability, each way (-).
+    :param latency_spike_at_s: when the latency spike starts.
+    :param latency_spike_s: extra latency during the spike, each way (s).
+    :param latency_spike_duration_s: how long the spike lasts (s).
+    :param freeze_estimator_at_s: the estimator's output stops changing from this time.
+    """
+
+    link_drop_at_s: float | None = None
+    packet_loss: float = 0.0
+    latency_spike_at_s: float | None = None
+    latency_spike_s: float = 0.1
+    latency_spike_duration_s: float = 0.5
+    freeze_estimator_at_s: float | None = None
+
+
+@dataclass(frozen=True)
+class SimLinkConfig:
+    """The simulated drone, estimator and radio.
+
+    :param realtime: wall-clock time (True) or as fast as possible (False, ``--fast``).
+    :param radio: latencies and loss.
+    :param faults: faults to inject.
+    :param estimator_noise: noise of the simulated EKF output.
+    :param estimate_period_s: state log period (s), 20 ms = 50 Hz.
+    :param battery_period_s: battery log period (s).
+    :param vbat_v: battery voltage (V), constant.
+    :param physics_dt_s: MuJoCo step = onboard controller period (s).
+    :param motor_time_constant_s: rotor lag (s), the env's default.
+    :param seed: of the noise, jitter and loss draws.
+    """
+
+    realtime: bool = True
+    radio: RadioModel = field(default_factory=RadioModel)
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    estimator_noise: ObservationNoise = ESTIMATOR_NOISE
+    estimate_period_s: float = 0.02
+    battery_period_s: float = 0.1
+    vbat_v: float = 3.9
+    physics_dt_s: float = 0.002
+    motor_time_constant_s: float = 0.0
+    seed: int = 0
+
+
+class _Firmware:
+    """The parts of the firmware between the radio and the attitude controller."""
+
+    def __init__(self, firmware: FirmwareParams) -> None:
+        self.firmware = firmware
+        self.armed = False
+        self.thrust_locked = True
+        self.shutdown = False  # the watchdog's lock, until reboot
+        self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+        self.last_setpoint_s = -math.inf
+        self.streaming = False
+
+    def receive(self, t_s: float, message: object) -> None:
+        match message:
+            case "arm":
+                self.armed = True
+            case "stop":
+                self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+                self.streaming = False
+            case "notify":
+                self.thrust_locked = True
+                self.streaming = False
+            case AttitudeSetpoint() as setpoint:
+                if setpoint.thrust == 0:
+                    self.thrust_locked = False
+                roll, pitch, yaw_rate, thrust = setpoint_to_attitude(setpoint, self.firmware)
+                if self.thrust_locked:
+                    thrust = 0.0
+                self.command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
+                self.last_setpoint_s = t_s
+                self.streaming = True
+
+    def active_command(self, t_s: float) -> AttitudeCommand:
+        """What the controller flies now, after the commander's watchdog."""
+        if self.streaming:
+            silence = t_s - self.last_setpoint_s
+            if silence > self.firmware.watchdog_lock_s:
+                self.shutdown = True
+            elif silence > self.firmware.watchdog_level_s:
+                return AttitudeCommand(0.0, 0.0, 0.0, self.command.thrust_n)
+        if self.shutdown or not self.armed:
+            return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+        return self.command
+
+    @property
+    def motors_enabled(self) -> bool:
+        return self.armed and not self.shutdown
+
+
+@dataclass
+class _Packet:
+    deliver_s: float
+    payload: object
+
+
+class SimLink(Link):
+    """A simulated Crazyflie on the floor below ``scenario.start_m``.
+
+    :param scenario: where the drone stands (below the start) and the obstacle (visual).
+    :param config: drone, estimator and radio settings.
+    :param params: the drone's physical parameters.
+    :param firmware: the firmware's constants.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: SimLinkConfig | None = None,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+        firmware: FirmwareParams = DEFAULT_FIRMWARE,
+    ) -> None:
+        self.scenario = scenario
+        self.config = config or SimLinkConfig()
+        self.params = params
+        self.firmware = firmware
+        self._open = False
+        self.history: list[tuple[float, np.ndarray, bool]] = []
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self) -> None:
+        cfg = self.config
+        self._model, ids = load_scene(self.params, cfg.physics_dt_s, cfg.motor_time_constant_s)
+        self._data = mujoco.MjData(self._model)
+        self._actuators = list(ids.actuators)
+        self._ground_z = float(self._model.geom_size[ids.ego_geom][2])
+        x, y, _ = self.scenario.start_m
+        self._data.qpos[0:7] = (x, y, self._ground_z, 1.0, 0.0, 0.0, 0.0)
+        self._data.qvel[:] = 0.0
+        self._data.mocap_pos[ids.obstacle_mocap] = self.scenario.obstacle_start_m
+        self._data.mocap_pos[ids.target_mocap] = self.scenario.target_m
+        mujoco.mj_forward(self._model, self._data)
+        self._controller = AttitudeController(self.params, self.firmware, cfg.physics_dt_s)
+        self._fw = _Firmware(self.firmware)
+        self._rng = np.random.default_rng(cfg.seed)
+        self._t = 0.0  # simulated time (s)
+        self._wall0 = time.monotonic()
+        self._uplink: deque[_Packet] = deque()
+        self._downlink: deque[_Packet] = deque()
+        self._last_up_s = self._last_down_s = 0.0
+        self._next_estimate_s = 0.0
+        self._next_battery_s = 0.0
+        self._next_history_s = 0.0
+        self._frozen: dict[str, int] | None = None
+        self._estimate: StateEstimate | None = None
+        self._vbat: float | None = None
+        self._last_ack_s = 0.0
+        self._recent_uplink: deque[bool] = deque(maxlen=100)
+        self._stats = LinkStats()
+        self.history = []
+        self.touchdown_speed_mps = 0.0
+        self._open = True
+
+    def close(self) -> None:
+        self._open = False
+
+    # ------------------------------------------------------------------ clock
+    def now(self) -> float:
+        if self.config.realtime:
+            return time.monotonic() - self._wall0
+        return self._t
+
+    def sleep_until(self, t_s: float) -> None:
+        self._advance_to(t_s)
+        if self.config.realtime:
+            delay = t_s - self.now()
+            if delay > 0:
+                time.sleep(delay)
+
+    def _catch_up(self) -> None:
+        if self.config.realtime:
+            self._advance_to(self.now())
+
+    # ------------------------------------------------------------------ radio
+    def _latency(self, base_s: float, t_s: float, jitter: bool = True) -> float:
+        f = self.config.faults
+        extra = 0.0
+        if f.latency_spike_at_s is not None and (
+            f.latency_spike_at_s <= t_s < f.latency_spike_at_s + f.latency_spike_duration_s
+        ):
+            extra = f.latency_spike_s
+        if not jitter:
+            return base_s + extra
+        return base_s + extra + abs(self._rng.normal(0.0, self.config.radio.jitter_s))
+
+    def _lost(self, t_s: float) -> bool:
+        f = self.config.faults
+        if f.link_drop_at_s is not None and t_s >= f.link_drop_at_s:
+            return True
+        p = 1.0 - (1.0 - self.config.radio.packet_loss) * (1.0 - f.packet_loss)
+        return bool(self._rng.random() < p)
+
+    def _send_up(self, payload: object) -> None:
+        self._require_open()
+        self._catch_up()
+        t = self.now()
+        lost = self._lost(t)
+        self._recent_uplink.append(lost)
+        if lost:
+            return
+        self._last_ack_s = t
+        deliver = max(t + self._latency(self.config.radio.uplink_latency_s, t), self._last_up_s)
+        self._last_up_s = deliver
+        self._uplink.append(_Packet(deliver, payload))
+
+    def _send_down(self, t_s: float, payload: object) -> None:
+        if self._lost(t_s):
+            return
+        deliver = self._latency(self.config.radio.downlink_latency_s, t_s) + t_s
+        deliver = max(deliver, self._last_down_s)
+        self._last_down_s = deliver
+        self._downlink.append(_Packet(deliver, payload))
+
+    # ------------------------------------------------------------------ physics
+    def true_state(self) -> np.ndarray:
+        """The true 13-state (p, q with qw >= 0, body velocity, body rates)."""
+        q = np.array(self._data.qpos[3:7])
+        q = -q if q[0] < 0 else q
+        # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
+        v_body = quat.rotation_matrix(q).T @ self._data.qvel[0:3]
+        return np.concatenate([self._data.qpos[0:3], q, v_body, self._data.qvel[3:6]])
+
+    def _advance_to(self, t_s: float) -> None:
+        dt = self.config.physics_dt_s
+        while self._t + dt <= t_s + 1e-9:
+            self._physics_step(dt)
+
+    def _physics_step(self, dt: float) -> None:
+        t = self._t
+        while self._uplink and self._uplink[0].deliver_s <= t:
+            self._fw.receive(t, self._uplink.popleft().payload)
+        command = self._fw.active_command(t)
+        d = self._data
+        rpm = self._controller.rotor_speeds(command, d.qpos[3:7], d.qvel[3:6])
+        d.ctrl[self._actuators] = rotor_ctrl(rpm, self.params)
+        mujoco.mj_step(self._model, d)
+        self._ground()
+        self._t = t + dt
+        self._sample(self._t)
+
+    def _ground(self) -> None:
+        d = self._data
+        if d.qpos[2] < self._ground_z:
+            self.touchdown_speed_mps = max(self.touchdown_speed_mps, float(-d.qvel[2]))
+            d.qpos[2] = self._ground_z
+            yaw = math.atan2(2 * (d.qpos[3] * d.qpos[6] + d.qpos[4] * d.qpos[5]),
+                             1 - 2 * (d.qpos[5] ** 2 + d.qpos[6] ** 2))
+            d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # rests level
+            d.qvel[:] = 0.0
+
+    def _sample(self, t: float) -> None:
+        cfg = self.config
+        while self._downlink and self._downlink[0].deliver_s <= t:
+            self._deliver(self._downlink.popleft())
+        if t + 1e-9 >= self._next_history_s:
+            self._next_history_s += 0.02
+            self.history.append((t, self.true_state(), self._fw.motors_enabled))
+        if t + 1e-9 >= self._next_estimate_s:
+            self._next_estimate_s += cfg.estimate_period_s
+            self._send_down(t, ("state", self._estimator_packet(t)))
+        if t + 1e-9 >= self._next_battery_s:
+            self._next_battery_s += cfg.battery_period_s
+            self._send_down(t, ("vbat", cfg.vbat_v))
+
+    def _estimator_packet(self, t: float) -> dict[str, int]:
+        freeze = self.config.faults.freeze_estimator_at_s
+        if self._frozen is not None:
+            return self._frozen
+        zero = np.zeros(3)
+        noisy, _, _ = self.config.estimator_noise.apply(self.true_state(), zero, zero, self._rng)
+        packet = encode_state_estimate(noisy)
+        if freeze is not None and t >= freeze:
+            self._frozen = packet
+        return packet
+
+    def _deliver(self, packet: _Packet) -> None:
+        kind, value = packet.payload  # type: ignore[misc]
+        if kind == "state":
+            raw = tuple(int(value[name]) for name, _ in STATE_ESTIMATE_VARIABLES)
+            state = decode_state_estimate(value)  # the real link's decoder
+            self._estimate = StateEstimate(state, packet.deliver_s, raw)
+            self._stats.estimates_received += 1
+        else:
+            self._vbat = float(value)
+        self._last_ack_s = max(self._last_ack_s, packet.deliver_s)
+
+    def run_for(self, duration_s: float) -> None:
+        """Keep simulating for duration_s (s) without the host (after the flight)."""
+        self._advance_to(self._t + duration_s)
+
+    @property
+    def motors_enabled(self) -> bool:
+        """The firmware would spin the motors (armed and not locked by the watchdog)."""
+        command = self._fw.active_command(self._t)
+        return self._fw.motors_enabled and command.thrust_n > 0
+
+    # ------------------------------------------------------------------ Link API
+    def latest_estimate(self) -> StateEstimate | None:
+        self._catch_up()
+        return self._estimate
+
+    def battery_voltage(self) -> float | None:
+        self._catch_up()
+        return self._vbat
+
+    def arm(self) -> None:
+        self._send_up("arm")
+
+    def send_setpoint(self, setpoint: AttitudeSetpoint) -> None:
+        self._send_up(setpoint)
+        self._stats.setpoints_sent += 1
+
+    def send_stop(self) -> None:
+        self._send_up("stop")
+        self._send_up("notify")
+
+    @property
+    def link_lost(self) -> bool:
+        drop = self.config.faults.link_drop_at_s
+        if drop is None:
+            return False
+        return self.now() >= drop + self.config.radio.link_loss_detect_s
+
+    def stats(self) -> LinkStats:
+        t = self.now()
+        radio = self.config.radio
+        rtt = self._latency(radio.uplink_latency_s, t, jitter=False) + self._latency(
+            radio.downlink_latency_s, t, jitter=False
+        )
+        loss = float(np.mean(self._recent_uplink)) if self._recent_uplink else float("nan")
+        return LinkStats(
+            latency_ms=rtt * 1e3,
+            packet_loss=loss,
+            estimates_received=self._stats.estimates_received,
+            setpoints_sent=self._stats.setpoints_sent,
+        )
+
+    def _require_open(self) -> None:
+        if not self._open:
+            raise LinkConnectionError("the simulated link is not open")
