@@ -1,0 +1,36 @@
+"""Stable-Baselines3 PPO trains on CfOvertake-v0 (a smoke test: it runs, not it learns)."""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import cf_overtake  # noqa: F401  (registers CfOvertake-v0)
+
+
+def test_sb3_ppo_runs_a_few_thousand_steps() -> None:
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)  # FACTS.md §4: 2 threads spin-wait on these machines
+    env = gym.make("CfOvertake-v0", scenario="random")
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=512,
+        batch_size=128,
+        n_epochs=2,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+        device="cpu",
+    )
+    start = time.perf_counter()
+    model.learn(total_timesteps=3072)
+    assert time.perf_counter() - start < 60
+    assert model.num_timesteps >= 3072
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
+    env.close()
