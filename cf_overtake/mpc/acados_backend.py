@@ -126,7 +126,14 @@ def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     opts.tf = N * cfg.dt_s
     opts.integrator_type = "DISCRETE"
     opts.nlp_solver_type = "SQP_RTI"
-    opts.hessian_approx = "GAUSS_NEWTON"
+    # Exact Hessian, projected to positive definite per stage. Measured: with the
+    # Gauss-Newton Hessian the RTI falls into a period-2 cycle (rotor speeds alternating
+    # by ~2000 RPM every step, yaw rate +-0.6 rad/s): the report's Q puts almost no weight
+    # on attitude (1e-3) and rates (1e-5), where the dynamics' curvature times the large
+    # multipliers of the position error is what GN drops. EXACT + PROJECT: 25 RPM/step,
+    # closed-loop cost -3 %, for +0.25 ms per solve.
+    opts.hessian_approx = "EXACT"
+    opts.regularize_method = "PROJECT"
     opts.qp_solver = "PARTIAL_CONDENSING_HPIPM"
     opts.qp_solver_cond_N = max(1, N // 4)
     opts.qp_solver_iter_max = 100

@@ -1,0 +1,56 @@
+"""`make demo`: fly the MPC expert and write figures, metrics (JSON) and a video.
+
+Part 1 (model): the report's cases on the CasADi model, with the real-time solver.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from cf_overtake.benchmark_mpc import summarize
+from cf_overtake.mpc.closed_loop import CASES, run_closed_loop
+from cf_overtake.mpc.config import MPCConfig
+from cf_overtake.plots import save_flight_figures
+
+__all__ = ["run_model_demo", "default_output_dir"]
+
+
+def default_output_dir() -> Path:
+    """``outputs/demo-<date>-<time>`` under the working directory."""
+    return Path("outputs") / time.strftime("demo-%Y%m%d-%H%M%S")
+
+
+def run_model_demo(out_dir: Path, base_config: MPCConfig | None = None) -> dict[str, Any]:
+    """The three model closed loops with figures; returns their metrics."""
+    base = base_config or MPCConfig()
+    metrics: dict[str, Any] = {}
+    for case in tqdm(CASES, desc="model closed loops", unit="case"):
+        result = run_closed_loop(case, base)
+        metrics[case.name] = summarize(result)
+        obstacle = result.obstacle_m if case.obstacle is not None else None
+        save_flight_figures(
+            out_dir / "model",
+            case.name,
+            result.time_s,
+            result.states,
+            result.controls_rpm,
+            result.target_m,
+            obstacle,
+            result.safety_radius_m - base.safety_margin_m,
+            title=f"{case.name} ({base.solver}, N = {case.horizon}, model plant)",
+        )
+    return metrics
+
+
+def main(out_dir: Path | None = None) -> Path:
+    """Run the demo; returns the output folder."""
+    out = out_dir or default_output_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = {"model": run_model_demo(out)}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return out

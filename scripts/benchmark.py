@@ -1,0 +1,40 @@
+#!/usr/bin/env python
+"""Benchmarks that print a table and write JSON.
+
+python scripts/benchmark.py mpc --json outputs/benchmark_mpc.json [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse arguments and run one benchmark; returns the exit code."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="what", required=True)
+    mpc = sub.add_parser("mpc", help="ipopt-seed vs the real-time solver on the model closed loops")
+    mpc.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
+    mpc.add_argument("--quick", action="store_true", help="0.3 s per case (for tests)")
+    args = parser.parse_args(argv)
+
+    if args.what == "mpc":
+        from cf_overtake.benchmark_mpc import format_table, run_mpc_benchmark
+
+        report = run_mpc_benchmark(quick=args.quick, json_path=args.json)
+        print(format_table(report))
+        if args.json:
+            print(f"wrote {args.json}")
+        else:
+            json.dump(report["speedup"], sys.stdout)
+            print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
