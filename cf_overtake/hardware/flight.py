@@ -140,6 +140,7 @@ class FlightResult:
     reached_target: bool = False
     time_to_target_s: float = float("nan")
     final_distance_to_target_m: float = float("nan")
+    """Distance to the target at the end of the policy phase (m)."""
     min_obstacle_distance_m: float = float("nan")
     flight_time_s: float = 0.0
     policy_ticks: int = 0
@@ -582,10 +583,10 @@ class _Flight:
             policy = columns["phase"] == Phase.POLICY
             if np.any(policy):
                 r.min_obstacle_distance_m = float(columns["dist_obstacle_m"][policy].min())
-            r.final_distance_to_target_m = float(columns["dist_target_m"][-1])
+                r.final_distance_to_target_m = float(columns["dist_target_m"][policy][-1])
         self.log.metadata.update(
             outcome=str(r.outcome), reason=r.reason, scenario=self.scenario.name,
-            control=self.config.control,
+            control=self.config.control, target_m=",".join(f"{v:.4f}" for v in self.target),
         )
 
 

@@ -206,7 +206,13 @@ def plot_flight(log: FlightLog, path: Path, title: str = "") -> Path:
     ax.plot(c["state_x"], c["state_y"], label="estimate")
     if np.any(np.isfinite(c["true_x"])):
         ax.plot(c["true_x"], c["true_y"], "--", label="true (sim)")
-    ax.plot(c["obstacle_x"], c["obstacle_y"], "r:", label="obstacle")
+    ax.plot(c["obstacle_x"], c["obstacle_y"], "r:", label="obstacle path")
+    ax.plot(c["obstacle_x"][-1:], c["obstacle_y"][-1:], "ro", ms=8, mfc="none",
+            label="obstacle (end)")
+    target = log.metadata.get("target_m")
+    if isinstance(target, str):
+        tx, ty, _ = (float(v) for v in target.split(","))
+        ax.plot([tx], [ty], "gx", ms=10, label="target")
     ax.set(xlabel="x (m)", ylabel="y (m)", title="top view", aspect="equal")
     ax.legend(fontsize=8)
     ax = axes[0, 1]

@@ -1,0 +1,284 @@
+"""What ``scripts/fly.py`` does, as importable functions (tests call :func:`run` directly).
+
+- one flight, on the radio (:class:`~cf_overtake.hardware.cflib_link.CflibLink`) or in
+  simulation (:class:`~cf_overtake.hardware.sim_link.SimLink`, ``--sim``), with the same
+  :func:`~cf_overtake.hardware.flight.fly`; the flight log (NPZ + CSV), a figure and a
+  JSON summary go to ``out_dir``;
+- a fault-injection campaign in simulation (``--faults``): every fault over a batch of
+  seeds, a summary table and ``--json``.
+
+The link is opened before the policy is loaded, so a missing radio is reported at once.
+Errors are raised as :class:`~cf_overtake.hardware.link.LinkError` (or ``ValueError``
+for bad arguments); :func:`main` turns them into a one-line message and an exit code.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from cf_overtake.envs.scenarios import SCENARIO_NAMES, Scenario, make_scenario
+from cf_overtake.hardware.flight import FlightConfig, FlightResult, fly
+from cf_overtake.hardware.link import Link, LinkError
+from cf_overtake.hardware.telemetry import LiveView, plot_flight
+from cf_overtake.policies.base import Policy
+
+__all__ = ["FlyArgs", "run", "main", "parse_seeds", "parse_faults"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FlyArgs:
+    """Arguments of ``scripts/fly.py``.
+
+    :param policy: ``mpc``, ``nn`` or a path to a saved policy.
+    :param uri: Crazyflie URI; None = ``$CFLIB_URI`` or ``radio://0/80/2M/E7E7E7E7E7``.
+    :param sim: fly the simulated Crazyflie instead of the radio.
+    :param fast: in simulation, run as fast as possible instead of in real time.
+    :param dry_run: connect, log and print the setpoints; never command the motors.
+    :param scenario: one of the env's scenarios.
+    :param seed: seed of the scenario draw and of the simulation's noise.
+    :param control: the policy's control mode, ``attitude`` or ``rotor_speeds``.
+    :param json_path: write the summary as JSON here (``-`` = stdout).
+    :param out_dir: flight log, figure and summary go here; None = no files.
+    :param figures: draw the flight figure at the end.
+    :param live: draw the live terminal line.
+    :param policy_timeout_s: land if the target is not reached by then (s).
+    :param uplink_ms: simulated uplink latency tau_t (ms).
+    :param downlink_ms: simulated downlink latency tau_r (ms).
+    :param packet_loss: simulated packet loss each way for a single flight (-).
+    :param link_drop_at_s: simulated link drop at this time (s), single flight.
+    :param latency_spike_at_s: simulated +100 ms latency spike at this time (s), single flight.
+    :param freeze_estimator_at_s: simulated frozen estimator from this time (s), single flight.
+    :param faults: fault campaign: names (see ``cf_overtake.hardware.faults``) or ``all``.
+    :param seeds: seeds of the fault campaign.
+    """
+
+    policy: str = "mpc"
+    uri: str | None = None
+    sim: bool = False
+    fast: bool = False
+    dry_run: bool = False
+    scenario: str = "seed"
+    seed: int = 0
+    control: str = "attitude"
+    json_path: str | None = None
+    out_dir: str | None = None
+    figures: bool = True
+    live: bool = True
+    policy_timeout_s: float = 15.0
+    uplink_ms: float = 5.0
+    downlink_ms: float = 10.0
+    packet_loss: float = 0.0
+    link_drop_at_s: float | None = None
+    latency_spike_at_s: float | None = None
+    freeze_estimator_at_s: float | None = None
+    faults: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0-4"`` or ``"1,5,9"`` -> seeds."""
+    try:
+        if "-" in text and "," not in text:
+            low, high = (int(part) for part in text.split("-", 1))
+            return tuple(range(low, high + 1))
+        return tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise ValueError(f"seeds must look like 0-4 or 1,5,9, got {text!r}") from None
+
+
+def parse_faults(text: str) -> tuple[str, ...]:
+    """``"all"`` or a comma-separated list of fault names."""
+    from cf_overtake.hardware.faults import FAULT_NAMES
+
+    names = FAULT_NAMES if text.strip() == "all" else tuple(
+        part.strip() for part in text.split(",") if part.strip()
+    )
+    unknown = [n for n in names if n not in FAULT_NAMES]
+    if unknown:
+        raise ValueError(f"unknown fault(s) {unknown}; choose from {list(FAULT_NAMES)} or all")
+    return names
+
+
+def _check(args: FlyArgs) -> None:
+    if args.scenario not in SCENARIO_NAMES:
+        raise ValueError(f"unknown scenario {args.scenario!r}; choose from {list(SCENARIO_NAMES)}")
+    if args.control not in ("attitude", "rotor_speeds"):
+        raise ValueError(f"control must be attitude or rotor_speeds, got {args.control!r}")
+    if args.fast and not args.sim:
+        raise ValueError("--fast only makes sense with --sim")
+    if args.faults and not args.sim:
+        raise ValueError("fault injection runs in simulation: add --sim")
+    sim_only = (args.packet_loss, args.link_drop_at_s, args.latency_spike_at_s,
+                args.freeze_estimator_at_s)
+    if not args.sim and any(v not in (None, 0.0) for v in sim_only):
+        raise ValueError("the fault options simulate the radio: add --sim")
+
+
+def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
+    from cf_overtake.policies import load_policy  # the lead's registry: mpc, nn, paths
+
+    return load_policy(args.policy, config.env_config())
+
+
+def _flight_config(args: FlyArgs) -> FlightConfig:
+    return FlightConfig(
+        control=args.control,
+        policy_timeout_s=args.policy_timeout_s,
+        dry_run=args.dry_run,
+        threaded_policy=not (args.sim and args.fast),
+    )
+
+
+def _sim_config(args: FlyArgs, realtime: bool) -> Any:
+    from cf_overtake.hardware.sim_link import FaultPlan, RadioModel, SimLinkConfig
+
+    radio = RadioModel(uplink_latency_s=args.uplink_ms / 1e3,
+                       downlink_latency_s=args.downlink_ms / 1e3)
+    faults = FaultPlan(
+        link_drop_at_s=args.link_drop_at_s,
+        packet_loss=args.packet_loss,
+        latency_spike_at_s=args.latency_spike_at_s,
+        freeze_estimator_at_s=args.freeze_estimator_at_s,
+    )
+    return SimLinkConfig(realtime=realtime, radio=radio, faults=faults, seed=args.seed)
+
+
+def _make_link(args: FlyArgs, scenario: Scenario) -> Link:
+    if args.sim:
+        from cf_overtake.hardware.sim_link import SimLink
+
+        return SimLink(scenario, _sim_config(args, realtime=not args.fast))
+    from cf_overtake.hardware.cflib_link import CflibLink
+
+    return CflibLink(args.uri)
+
+
+def _write_json(summary: dict[str, Any], path: str | None) -> None:
+    if path is None:
+        return
+    text = json.dumps(summary, indent=2, default=_json_default)
+    if path == "-":
+        print(text)
+    else:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text + "\n")
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "item"):
+        return value.item()
+    return str(value)
+
+
+def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
+    """One flight; returns the result and its JSON summary (files written if asked)."""
+    _check(args)
+    scenario = make_scenario(args.scenario, _rng(args.seed))
+    config = _flight_config(args)
+    link = _make_link(args, scenario)
+    live = LiveView(enabled=args.live)
+    start = time.monotonic()
+    with link:
+        policy = _load_policy(args, config)
+        result = fly(link, policy, scenario, config, live=live)
+        if args.sim:
+            link.run_for(1.0)  # type: ignore[attr-defined]  # let the drone settle
+    summary = {
+        "mode": "sim" if args.sim else "radio",
+        "fast": args.fast,
+        "policy": args.policy,
+        "control": args.control,
+        "scenario": scenario.name,
+        "seed": args.seed,
+        "wall_time_s": time.monotonic() - start,
+        **result.summary(),
+    }
+    if args.out_dir is not None:
+        out = Path(args.out_dir)
+        paths = result.log.save(out)
+        summary["files"] = {k: str(v) for k, v in paths.items()}
+        if args.figures and len(result.log):
+            title = f"{args.policy} / {scenario.name}: {result.outcome} ({result.reason})"
+            summary["files"]["figure"] = str(plot_flight(result.log, out / "flight.png", title))
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    _write_json(summary, args.json_path)
+    return result, summary
+
+
+def run_campaign(args: FlyArgs) -> dict[str, Any]:
+    """The fault-injection campaign; prints the table, returns the JSON summary."""
+    from cf_overtake.hardware.faults import run_fault_campaign, summary_table
+
+    _check(args)
+    scenario = make_scenario(args.scenario, _rng(args.seed))
+    config = replace(_flight_config(args), threaded_policy=False)
+    start = time.monotonic()
+    policy = _load_policy(args, config)
+    results = run_fault_campaign(
+        policy, scenario, args.faults, args.seeds, config, _sim_config(args, realtime=False)
+    )
+    table = summary_table(results)
+    print(table, file=sys.stderr if args.json_path == "-" else sys.stdout)
+    summary = {
+        "policy": args.policy,
+        "control": args.control,
+        "scenario": scenario.name,
+        "faults": list(args.faults),
+        "seeds": list(args.seeds),
+        "cases": [r.as_dict() for r in results],
+        "safe": sum(r.safe for r in results),
+        "total": len(results),
+        "wall_time_s": time.monotonic() - start,
+    }
+    _write_json(summary, args.json_path)
+    return summary
+
+
+def run(args: FlyArgs) -> dict[str, Any]:
+    """A campaign if ``args.faults``, else one flight; the JSON summary."""
+    if args.faults:
+        return run_campaign(args)
+    return run_flight(args)[1]
+
+
+def _rng(seed: int) -> Any:
+    import numpy as np
+
+    return np.random.default_rng(seed)
+
+
+def main(args: FlyArgs) -> int:
+    """Run and turn every expected failure into one line on stderr; the exit code.
+
+    0: flown (or campaign all safe); 1: campaign with unsafe cases; 2: could not fly
+    (no radio, no connection, low battery, bad arguments); 130: interrupted.
+    """
+    try:
+        summary = run(args)
+    except LinkError as exc:
+        print(f"fly.py: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"fly.py: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\nfly.py: interrupted: motors stopped (stop and notify sent)", file=sys.stderr)
+        return 130
+    if args.faults:
+        return 0 if summary["safe"] == summary["total"] else 1
+    if not args.json_path and not args.faults:
+        outcome = summary["outcome"]
+        reached = "reached the target" if summary["reached_target"] else "did not reach it"
+        final = summary["final_distance_to_target_m"]
+        final_txt = "" if final is None or math.isnan(final) else f", {final:.3f} m from it"
+        print(f"{outcome}: {summary['reason']} ({reached}{final_txt})")
+    return 0

@@ -1,0 +1,130 @@
+"""scripts/fly.py: no radio, arguments, a simulated flight end to end, the fault campaign."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from unittest.mock import patch
+
+import numpy as np
+import pytest
+from test_hardware_doubles import GoToPolicy
+
+from cf_overtake.hardware import app
+from cf_overtake.hardware.app import FlyArgs, parse_faults, parse_seeds
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "fly.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("fly_script", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_without_a_radio_it_says_so_and_how_to_fly_in_sim_quickly_and_without_traceback() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "CFLIB_URI"}
+    start = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--policy", "mpc"],
+        capture_output=True, text=True, timeout=60, env=env, cwd=ROOT,
+    )
+    assert time.monotonic() - start < 30
+    assert done.returncode == 2
+    assert "No Crazyradio found" in done.stderr
+    assert "--sim" in done.stderr
+    assert "Traceback" not in done.stderr + done.stdout
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_uri_default_comes_from_cflib_uri() -> None:
+    from cf_overtake.hardware.cflib_link import DEFAULT_URI, default_uri
+
+    with patch.dict(os.environ, {"CFLIB_URI": "radio://0/42/2M/E7E7E7E701"}):
+        assert default_uri() == "radio://0/42/2M/E7E7E7E701"
+    with patch.dict(os.environ, {}, clear=True):
+        assert default_uri() == DEFAULT_URI == "radio://0/80/2M/E7E7E7E7E7"
+
+
+def test_arguments_parse_into_fly_args() -> None:
+    args = _script().parse_args(
+        ["--sim", "--fast", "--policy", "nn", "--faults", "all", "--seeds", "0-2", "--json", "-"]
+    )
+    assert args.sim and args.fast and args.policy == "nn" and args.json_path == "-"
+    assert args.seeds == (0, 1, 2) and "frozen_estimator" in args.faults
+    assert parse_seeds("1,5,9") == (1, 5, 9)
+    with pytest.raises(ValueError, match="0-4"):
+        parse_seeds("a-b")
+    with pytest.raises(ValueError, match="choose from"):
+        parse_faults("link_drop,meteor")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (FlyArgs(fast=True), "--fast only"),
+        (FlyArgs(faults=("link_drop",)), "add --sim"),
+        (FlyArgs(packet_loss=0.2), "add --sim"),
+        (FlyArgs(sim=True, scenario="moon"), "unknown scenario"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors(args: FlyArgs, message: str, capsys) -> None:
+    assert app.main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_sim_fast_flight_end_to_end_writes_log_figure_and_json(tmp_path: Path) -> None:
+    args = FlyArgs(sim=True, fast=True, live=False, out_dir=str(tmp_path / "flight"),
+                   json_path=str(tmp_path / "summary.json"))
+    with patch.object(app, "_load_policy", return_value=GoToPolicy()):
+        assert app.main(args) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["outcome"] == "landed" and summary["reached_target"]
+    log = np.load(tmp_path / "flight" / "flight.npz")
+    assert {"takeoff", "policy", "land"} <= set(log["phase"].tolist())
+    assert np.isfinite(log["true_x"]).all()
+    assert (tmp_path / "flight" / "flight.csv").read_text().startswith("t_s,phase,")
+    assert (tmp_path / "flight" / "flight.png").stat().st_size > 10_000
+
+
+def test_fault_campaign_cli_prints_the_table_and_writes_json(tmp_path: Path, capsys) -> None:
+    args = FlyArgs(sim=True, fast=True, faults=("link_drop", "frozen_estimator"), seeds=(3,),
+                   json_path=str(tmp_path / "faults.json"))
+    with patch.object(app, "_load_policy", return_value=GoToPolicy()):
+        assert app.main(args) == 0
+    out = capsys.readouterr().out
+    assert "link_drop" in out and "2/2 cases ended safely" in out
+    summary = json.loads((tmp_path / "faults.json").read_text())
+    assert summary["safe"] == summary["total"] == 2
+    assert {c["fault"] for c in summary["cases"]} == {"link_drop", "frozen_estimator"}
+
+
+def _require_load_policy() -> None:
+    policies = pytest.importorskip("cf_overtake.policies")
+    if not hasattr(policies, "load_policy"):
+        pytest.skip("cf_overtake.policies.load_policy has not landed yet")
+
+
+@pytest.mark.parametrize("policy", ["mpc"])
+def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_path: Path) -> None:
+    _require_load_policy()
+    out = tmp_path / "summary.json"
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--sim", "--fast", "--policy", policy, "--no-live",
+         "--json", str(out)],
+        capture_output=True, text=True, timeout=240, cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads(out.read_text())
+    assert summary["reached_target"], summary
+    assert summary["outcome"] == "landed"
+    assert summary["counters"]["geofence"] == 0
