@@ -193,3 +193,14 @@ def test_async_vector_env_runs() -> None:
     assert reward.shape == (2,) and np.all(np.isfinite(obs))
     assert "ego_state" in info
     envs.close()
+
+
+def test_benchmark_report_has_its_keys(tmp_path) -> None:
+    from cf_overtake.envs.benchmark import format_table, run_env_benchmark
+
+    report = run_env_benchmark(duration_s=0.1, json_path=tmp_path / "env.json")
+    for key in ("single_steps_per_s", "vector_steps_per_s", "real_time_factor"):
+        assert report[key] > 0
+    assert report["real_time_factor"] == pytest.approx(report["single_steps_per_s"] * 0.02)
+    assert "steps/s" in format_table(report)
+    assert (tmp_path / "env.json").stat().st_size > 0

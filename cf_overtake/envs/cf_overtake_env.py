@@ -242,6 +242,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._noisy = self._noise.active
         self._action_delay: DelayLine[np.ndarray] = DelayLine(action_delay_steps)
         self._observation_delay: DelayLine[tuple[Any, ...]] = DelayLine(observation_delay_steps)
+        self._ideal_sensing = not self._noisy and self._observation_delay.steps == 0
 
         self._model, self._ids = scene.load_scene(
             params, physics_dt_s, motor_time_constant_s, (self.width, self.height)
@@ -471,9 +472,13 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _observe(
         self, state: list[float], obstacle_pos: np.ndarray, obstacle_vel: np.ndarray
     ) -> np.ndarray:
+        if self._ideal_sensing:  # the default: skip the noise and delay machinery
+            return build_observation(
+                state, self._target_list, obstacle_pos, obstacle_vel, self._prev_action
+            )
         measured = self._measure(state, obstacle_pos, obstacle_vel)
         ego, pos, vel = self._observation_delay.push(measured)
-        return build_observation(ego, self._target, pos, vel, self._prev_action)
+        return build_observation(ego, self._target_list, pos, vel, self._prev_action)
 
 
 def _make_scenario(
