@@ -82,8 +82,13 @@ def test_success_needs_the_hold_and_pays_the_bonus() -> None:
     assert info["reward_success"] == 100.0
     env = CfOvertakeEnv(terminate_on_success=False)
     env.reset(seed=0, options={"start_m": (0.97, 1.0, 1.0)})
-    k, terminated, _ = _run(env, env.hover_action, steps=20)
-    assert not terminated and k == 20
+    bonus, successes = 0.0, 0
+    for _ in range(30):
+        _, _, terminated, _, info = env.step(env.hover_action)
+        assert not terminated
+        bonus += info["reward_success"]
+        successes += info["is_success"]
+    assert bonus == 100.0 and successes == 21  # paid once, success held from step 10
 
 
 def test_action_delay_applies_actions_late() -> None:

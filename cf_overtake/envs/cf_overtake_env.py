@@ -389,7 +389,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._target_list,
             rpm,
             self._hover_rpm,
-            success=ev.is_success,
+            success=ev.success_completed,
             collision=ev.collision,
             crash=crash,
             config=self._reward_config,

@@ -24,7 +24,9 @@ class Events(NamedTuple):
     distance_to_target_m: float
     """Distance of the ego centre to the target (m)."""
     is_success: bool
-    """Near the target, slowly, for the whole hold."""
+    """Near the target, slowly, for the whole hold (and still there)."""
+    success_completed: bool
+    """The hold completed on this very step (once per stay: the bonus is paid here)."""
     collision: bool
     """Closer than 3d to the obstacle drone, or touching it."""
     out_of_bounds: bool
@@ -97,6 +99,7 @@ class EventDetector:
             separation,
             distance,
             self._hold >= self._success_hold_steps,
+            self._hold == self._success_hold_steps,
             collision,
             out_of_bounds,
             floor_contact,
