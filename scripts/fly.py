@@ -30,8 +30,8 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
                    help="connect, log, print the setpoints; never command the motors")
     p.add_argument("--scenario", default="seed", help="seed, overtake, crossing or random")
     p.add_argument("--seed", type=int, default=0, help="scenario and simulation seed")
-    p.add_argument("--control", default="attitude", choices=("attitude", "rotor_speeds"),
-                   help="the policy's control mode")
+    p.add_argument("--control", default=None, choices=("attitude", "rotor_speeds"),
+                   help="the policy's control mode (default: the policy's own)")
     p.add_argument("--json", dest="json_path", default=None,
                    help="write the summary as JSON to this path (- for stdout)")
     p.add_argument("--out", dest="out_dir", default=None,

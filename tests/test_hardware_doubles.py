@@ -20,6 +20,8 @@ P = DEFAULT_PARAMS
 class HoverPolicy:
     """A level hover at the model's weight; raises ``exc`` at call ``raise_at``."""
 
+    control = "attitude"
+
     def __init__(self, raise_at: int | None = None, exc: BaseException | None = None) -> None:
         self.calls = 0
         self.raise_at = raise_at
@@ -41,6 +43,8 @@ class HoverPolicy:
 
 class GoToPolicy:
     """Straight to the target at a carrot 0.15 m ahead, with :class:`HoverController`."""
+
+    control = "attitude"
 
     def __init__(self, carrot_m: float = 0.15) -> None:
         self.controller = HoverController(P)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import time
 
 import numpy as np
@@ -13,6 +14,7 @@ from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action, rpm_to
 from cf_overtake.hardware.control import HoverController, predict_attitude_command
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
 from cf_overtake.hardware.telemetry import LiveView, TickRecord
+from cf_overtake.params import DEFAULT_FIRMWARE
 from cf_overtake.params import DEFAULT_PARAMS as P
 from cf_overtake.policies.base import PolicyDiagnostics
 
@@ -54,6 +56,17 @@ def test_faster_left_rotors_predict_a_positive_roll() -> None:
     rpm = hover_control(P) + np.array([-200.0, -200.0, 200.0, 200.0])  # M3, M4 on the left
     command = predict_attitude_command(hover_state(), rpm, STEP, P)
     assert command.roll_rad > 0 and abs(command.pitch_rad) < 1e-9
+
+
+def test_predicted_rates_lead_the_setpoint_by_the_onboard_attitude_gain() -> None:
+    """rate_sp = kp (angle_sp - angle): the setpoint is the predicted angle + rate / kp."""
+    state = hover_state()
+    state[10] = 0.5  # rolling at 0.5 rad/s
+    command = predict_attitude_command(state, hover_control(P), STEP, P)
+    predicted = np.asarray(STEP(state, hover_control(P))).ravel()
+    roll_next = 2 * math.atan2(predicted[4], predicted[3])
+    kp = DEFAULT_FIRMWARE.attitude_kp[0]
+    assert command.roll_rad == pytest.approx(roll_next + predicted[10] / kp, rel=1e-6)
 
 
 def test_faster_back_rotors_predict_nose_down_pitch() -> None:

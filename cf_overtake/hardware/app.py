@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.scenarios import SCENARIO_NAMES, Scenario, make_scenario
 from cf_overtake.hardware.flight import FlightConfig, FlightResult, fly
 from cf_overtake.hardware.link import Link, LinkError
@@ -45,7 +46,8 @@ class FlyArgs:
     :param dry_run: connect, log and print the setpoints; never command the motors.
     :param scenario: one of the env's scenarios.
     :param seed: seed of the scenario draw and of the simulation's noise.
-    :param control: the policy's control mode, ``attitude`` or ``rotor_speeds``.
+    :param control: the policy's control mode, ``attitude`` or ``rotor_speeds``; None =
+        the policy's own (as loaded), else the env's default.
     :param json_path: write the summary as JSON here (``-`` = stdout).
     :param out_dir: flight log, figure and summary go here; None = no files.
     :param figures: draw the flight figure at the end.
@@ -68,7 +70,7 @@ class FlyArgs:
     dry_run: bool = False
     scenario: str = "seed"
     seed: int = 0
-    control: str = "attitude"
+    control: str | None = None
     json_path: str | None = None
     out_dir: str | None = None
     figures: bool = True
@@ -111,7 +113,7 @@ def parse_faults(text: str) -> tuple[str, ...]:
 def _check(args: FlyArgs) -> None:
     if args.scenario not in SCENARIO_NAMES:
         raise ValueError(f"unknown scenario {args.scenario!r}; choose from {list(SCENARIO_NAMES)}")
-    if args.control not in ("attitude", "rotor_speeds"):
+    if args.control not in (None, "attitude", "rotor_speeds"):
         raise ValueError(f"control must be attitude or rotor_speeds, got {args.control!r}")
     if args.fast and not args.sim:
         raise ValueError("--fast only makes sense with --sim")
@@ -126,12 +128,26 @@ def _check(args: FlyArgs) -> None:
 def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
     from cf_overtake.policies import load_policy  # the lead's registry: mpc, nn, paths
 
-    return load_policy(args.policy, config.env_config())
+    env_config = config.env_config()
+    if args.control is None:
+        env_config.pop("control")  # let the policy keep its own
+    return load_policy(args.policy, env_config)
+
+
+def policy_control(policy: Policy, requested: str | None) -> str:
+    """The control mode the policy acts in: the one asked for, else the one it declares
+    (``policy.control`` or ``policy.env.control``), else the env's default."""
+    if requested is not None:
+        return requested
+    declared = getattr(policy, "control", None) or getattr(
+        getattr(policy, "env", None), "control", None
+    )
+    return str(ControlMode(declared)) if declared is not None else str(ControlMode.ROTOR_SPEEDS)
 
 
 def _flight_config(args: FlyArgs) -> FlightConfig:
     return FlightConfig(
-        control=args.control,
+        control=args.control or str(ControlMode.ROTOR_SPEEDS),
         policy_timeout_s=args.policy_timeout_s,
         dry_run=args.dry_run,
         threaded_policy=not (args.sim and args.fast),
@@ -189,6 +205,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     start = time.monotonic()
     with link:
         policy = _load_policy(args, config)
+        config = replace(config, control=policy_control(policy, args.control))
         result = fly(link, policy, scenario, config, live=live)
         if args.sim:
             link.run_for(1.0)  # type: ignore[attr-defined]  # let the drone settle
@@ -196,7 +213,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
         "mode": "sim" if args.sim else "radio",
         "fast": args.fast,
         "policy": args.policy,
-        "control": args.control,
+        "control": config.control,
         "scenario": scenario.name,
         "seed": args.seed,
         "wall_time_s": time.monotonic() - start,
@@ -223,6 +240,7 @@ def run_campaign(args: FlyArgs) -> dict[str, Any]:
     config = replace(_flight_config(args), threaded_policy=False)
     start = time.monotonic()
     policy = _load_policy(args, config)
+    config = replace(config, control=policy_control(policy, args.control))
     results = run_fault_campaign(
         policy, scenario, args.faults, args.seeds, config, _sim_config(args, realtime=False)
     )
@@ -230,7 +248,7 @@ def run_campaign(args: FlyArgs) -> dict[str, Any]:
     print(table, file=sys.stderr if args.json_path == "-" else sys.stdout)
     summary = {
         "policy": args.policy,
-        "control": args.control,
+        "control": config.control,
         "scenario": scenario.name,
         "faults": list(args.faults),
         "seeds": list(args.seeds),

@@ -4,7 +4,8 @@
   landing with attitude setpoints, the same way on the radio and in the simulator.
 - :func:`predict_attitude_command`: how a rotor-speed control (RPM) becomes an attitude
   setpoint: predict one step with the model (:func:`cf_overtake.dynamics.rk4_step`) and
-  read the attitude, the yaw rate and the collective thrust.
+  read the attitude (led by the predicted rates over the onboard loop's gain), the yaw
+  rate and the collective thrust.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from cf_overtake import quaternion as quat
 from cf_overtake.dynamics import QUAT, RATE, VEL
 from cf_overtake.envs.actions import AttitudeCommand
-from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["HoverController", "predict_attitude_command", "level_hover"]
 
@@ -100,9 +101,15 @@ class HoverController:
         return AttitudeCommand(roll, pitch, -self.yaw_gain_per_s * yaw, thrust)
 
 
-def _euler_yaw_rate(roll: float, pitch: float, rates: np.ndarray) -> float:
-    # psi_dot = (q sin(roll) + r cos(roll)) / cos(pitch) for Z-Y-X Euler angles.
-    return float((rates[1] * math.sin(roll) + rates[2] * math.cos(roll)) / math.cos(pitch))
+def _euler_rates(roll: float, pitch: float, rates: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angle rates (roll, pitch, yaw)_dot of body rates (p, q, r) (rad/s)."""
+    p, q, r = (float(v) for v in rates)
+    sr, cr = math.sin(roll), math.cos(roll)
+    return np.array([
+        p + (q * sr + r * cr) * math.tan(pitch),
+        q * cr - r * sr,
+        (q * sr + r * cr) / math.cos(pitch),
+    ])
 
 
 def predict_attitude_command(
@@ -110,18 +117,33 @@ def predict_attitude_command(
     rotor_speeds_rpm: np.ndarray,
     step: ca.Function,
     params: CrazyflieParams = DEFAULT_PARAMS,
+    firmware: FirmwareParams = DEFAULT_FIRMWARE,
 ) -> AttitudeCommand:
     """The attitude setpoint of a rotor-speed control: one model step ahead.
+
+    The model predicts the state after one step under the rotor speeds; its attitude,
+    rates and the rotors' collective thrust give the setpoint. The onboard attitude
+    loop turns an angle error into a rate setpoint, ``rate_sp = kp (angle_sp - angle)``
+    (firmware ``attitude_pid_controller.c``, kp = ``attitude_kp`` in 1/s), so the
+    angle setpoint that makes the drone turn at the predicted Euler rate is
+    ``angle_next + rate_next / kp``: without that lead the setpoint is only where the
+    drone already nearly is, and the attitude lags the plan by the loop's 1/kp.
 
     :param state: current estimate (13,).
     :param rotor_speeds_rpm: Omega_1..4 (RPM), held over the step.
     :param step: ``F(zeta, u) -> zeta_next``, e.g. ``dynamics.rk4_step(params, dt_s)``.
-    :returns: roll, pitch of the predicted attitude (rad), its Euler yaw rate (rad/s)
-        and the rotors' collective thrust Ct sum(Omega^2) (N).
+    :returns: roll, pitch setpoints (rad), the predicted Euler yaw rate (rad/s) and the
+        rotors' collective thrust Ct sum(Omega^2) (N).
     """
     u = np.clip(np.asarray(rotor_speeds_rpm, dtype=float), 0.0, params.rpm_max)
     predicted = np.asarray(step(np.asarray(state, dtype=float), u)).ravel()
     roll, pitch, _ = quat.to_euler(quat.normalize(predicted[QUAT]))
-    yaw_rate = _euler_yaw_rate(roll, pitch, predicted[RATE])
+    euler_rates = _euler_rates(roll, pitch, predicted[RATE])
+    kp_roll, kp_pitch, _ = firmware.attitude_kp
     thrust = params.ct_n_per_rpm2 * float(np.sum(u**2))
-    return AttitudeCommand(float(roll), float(pitch), yaw_rate, thrust)
+    return AttitudeCommand(
+        float(roll + euler_rates[0] / kp_roll),
+        float(pitch + euler_rates[1] / kp_pitch),
+        float(euler_rates[2]),
+        thrust,
+    )
