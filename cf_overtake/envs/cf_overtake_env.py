@@ -328,12 +328,9 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         spec = options.pop("scenario", self._scenario_spec)
         jitter_m = float(options.pop("jitter_m", self._start_jitter_m))
         self._scenario = _make_scenario(spec, jitter_m, options, self.np_random)
-        self._physical_params = (
-            self._randomization.sample(self.params, self.np_random)
-            if self._randomization.active
-            else self.params
-        )
-        scene.set_physical_params(self._model, self._ids, self._physical_params)
+        if self._randomization.active:
+            self._physical_params = self._randomization.sample(self.params, self.np_random)
+            scene.set_physical_params(self._model, self._ids, self._physical_params)
 
         m, d = self._model, self._data
         mujoco.mj_resetData(m, d)

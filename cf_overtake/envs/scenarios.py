@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -119,6 +120,7 @@ def scenario_field_names() -> tuple[str, ...]:
     return tuple(f.name for f in fields(Scenario))
 
 
+@cache  # deterministic and frozen: build once
 def _seed() -> Scenario:
     return Scenario((0.0, 0.0, 0.5), (1.0, 1.0, 1.0), (0.5, 0.5, 0.5), name="seed")
 
@@ -129,6 +131,7 @@ def _line(start: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
     return delta / length, length
 
 
+@cache  # deterministic and frozen: build once
 def _overtake() -> Scenario:
     start, target = np.array((0.0, 0.0, 0.5)), np.array((1.0, 1.0, 1.0))
     u, length = _line(start, target)
@@ -144,6 +147,7 @@ def _overtake() -> Scenario:
     )
 
 
+@cache  # deterministic and frozen: build once
 def _crossing() -> Scenario:
     start, target = np.array((0.0, 0.0, 0.5)), np.array((1.0, 1.0, 1.0))
     u, _ = _line(start, target)
