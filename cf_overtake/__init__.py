@@ -8,5 +8,16 @@ from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 
 register_envs()
 
-__all__ = ["CrazyflieParams", "DEFAULT_PARAMS"]
+
+def load_policy(name_or_path: str, env_config: dict | None = None, **overrides: object) -> object:
+    """A policy by name (``"mpc"``, ``"nn"``) or path.
+
+    See :func:`cf_overtake.policies.registry.load_policy`.
+    """
+    from cf_overtake.policies.registry import load_policy as _load
+
+    return _load(name_or_path, env_config, **overrides)
+
+
+__all__ = ["CrazyflieParams", "DEFAULT_PARAMS", "load_policy"]
 __version__ = "0.1.0"

@@ -67,11 +67,17 @@ def body_wrench(u: Any, params: CrazyflieParams) -> tuple[Any, Any]:
     return np.array([0.0, 0.0, thrust]), np.array([mx, my, mz])
 
 
-def state_derivative(x: Any, u: Any, params: CrazyflieParams) -> Any:
+def state_derivative(
+    x: Any, u: Any, params: CrazyflieParams, accel_disturbance: Any | None = None
+) -> Any:
     """zeta_dot = f(zeta, u), a CasADi expression (13,).
 
     p_dot = S(q) v;  q_dot = 1/2 q ⊗ (0, omega);
-    v_dot = F/m - S(q)^T g e_z - omega x v;  omega_dot = J^-1 (M - omega x J omega).
+    v_dot = F/m - S(q)^T g e_z - omega x v (+ S(q)^T d);  omega_dot = J^-1 (M - omega x J omega).
+
+    :param accel_disturbance: optional constant world-frame acceleration d (m/s^2) (3,),
+        what an offset-free MPC estimates (e.g. a heavier drone: d_z < 0). None: the
+        report's model.
     """
     q = x[QUAT]
     v = x[VEL]
@@ -85,6 +91,8 @@ def state_derivative(x: Any, u: Any, params: CrazyflieParams) -> Any:
     p_dot = S @ v
     q_dot = 0.5 * quat.multiply(q, ca.vertcat(0, w))
     v_dot = force / params.mass_kg - S.T @ gravity_world - ca.cross(w, v)
+    if accel_disturbance is not None:
+        v_dot = v_dot + S.T @ accel_disturbance
     w_dot = J_inv @ (moment - ca.cross(w, J @ w))
     return ca.vertcat(p_dot, q_dot, v_dot, w_dot)
 
@@ -97,28 +105,39 @@ def continuous_dynamics(params: CrazyflieParams = DEFAULT_PARAMS) -> ca.Function
 
 
 def rk4_step(
-    params: CrazyflieParams = DEFAULT_PARAMS, dt_s: float = 0.02, substeps: int = 1
+    params: CrazyflieParams = DEFAULT_PARAMS,
+    dt_s: float = 0.02,
+    substeps: int = 1,
+    *,
+    with_disturbance: bool = False,
 ) -> ca.Function:
     """The explicit RK4 step ``F(zeta, u) -> zeta(t + dt_s)`` with u held constant.
 
     :param dt_s: step length tau_s (s); the report's 20 ms by default.
     :param substeps: RK4 stages of dt_s / substeps each (a finer reference integration).
+    :param with_disturbance: ``F(zeta, u, d)`` with a constant world-frame acceleration
+        disturbance d (m/s^2) (see :func:`state_derivative`).
     """
     if not (dt_s > 0 and math.isfinite(dt_s)):
         raise ValueError(f"dt_s must be a positive time step in seconds, got {dt_s!r}")
     if substeps < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps!r}")
-    f = continuous_dynamics(params)
     x0 = ca.SX.sym("zeta", NX)
     u = ca.SX.sym("u", NU)
+    d = ca.SX.sym("d", 3)
+    xs = ca.SX.sym("xs", NX)
+    f = ca.Function("f", [xs, u, d], [state_derivative(xs, u, params, d)])
     h = dt_s / substeps
     x = x0
     for _ in range(substeps):
-        k1 = f(x, u)
-        k2 = f(x + h / 2 * k1, u)
-        k3 = f(x + h / 2 * k2, u)
-        k4 = f(x + h * k3, u)
+        k1 = f(x, u, d)
+        k2 = f(x + h / 2 * k1, u, d)
+        k3 = f(x + h / 2 * k2, u, d)
+        k4 = f(x + h * k3, u, d)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    if with_disturbance:
+        return ca.Function("F", [x0, u, d], [x], ["zeta", "u", "d"], ["zeta_next"])
+    x = ca.substitute(x, d, ca.DM.zeros(3))
     return ca.Function("F", [x0, u], [x], ["zeta", "u"], ["zeta_next"])
 
 

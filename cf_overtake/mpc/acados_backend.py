@@ -43,6 +43,9 @@ _STAGE0_OFFSET_M = np.array([0.0, 0.0, 1.0])
 (3) and carries no keep-out constraint (this acados applies path constraints there), so
 its constraint is placed where it is satisfied and inactive (distance^2 = 1 m^2)."""
 
+N_PARAMS = 6
+"""Per-stage parameters: obstacle position (3), acceleration disturbance (3)."""
+
 _SOURCES = ("dynamics.py", "quaternion.py", "mpc/acados_backend.py", "mpc/problem.py")
 
 
@@ -70,21 +73,23 @@ def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     cfg, N = problem.config, problem.N
     ocp = at.AcadosOcp()
 
-    # ---- model: x = zeta, u = scaled rotor-speed deviation, p = obstacle position
+    # ---- model: x = zeta, u = scaled rotor-speed deviation,
+    #      p = (obstacle position (m), acceleration disturbance (world, m/s^2))
     x = ca.SX.sym("zeta", NX)
     du = ca.SX.sym("du", NU)
-    obstacle = ca.SX.sym("obstacle", 3)
-    F = rk4_step(problem.params, cfg.dt_s)
+    p = ca.SX.sym("p", N_PARAMS)
+    obstacle, disturbance = p[:3], p[3:]
+    F = rk4_step(problem.params, cfg.dt_s, with_disturbance=True)
     model = at.AcadosModel()
     model.name = "cf_overtake"
-    model.x, model.u, model.p = x, du, obstacle
-    model.disc_dyn_expr = F(x, problem.hover_rpm + problem.scale_rpm * du)
+    model.x, model.u, model.p = x, du, p
+    model.disc_dyn_expr = F(x, problem.hover_rpm + problem.scale_rpm * du, disturbance)
     if cfg.obstacle_avoidance:
         dist2 = ca.sumsqr(x[POS] - obstacle)
         model.con_h_expr = dist2
         model.con_h_expr_e = dist2
     ocp.model = model
-    ocp.parameter_values = _STAGE0_OFFSET_M.copy()
+    ocp.parameter_values = np.r_[_STAGE0_OFFSET_M, np.zeros(3)]
 
     # ---- objective: linear least squares on (zeta - zeta_trg, du), terminal Q_N
     ny = NX + NU
@@ -174,7 +179,7 @@ class _FastIO:
         # Buffers: initial guesses and parameters in, solution out, x0 for the bounds.
         self.x_in = np.zeros((N + 1, NX))
         self.u_in = np.zeros((N, NU))
-        self.p_in = np.zeros((N + 1, 3))
+        self.p_in = np.zeros((N + 1, N_PARAMS))
         self.x_out = np.zeros((N + 1, NX))
         self.u_out = np.zeros((N, NU))
         self.x0 = np.zeros(NX)
@@ -189,10 +194,10 @@ class _FastIO:
         for k in range(N):
             self._out_set(cfg, dims, out, k, b"x", xr[k])
             self._out_set(cfg, dims, out, k, b"u", ur[k])
-            if self._params(self._capsule, k, pr[k], 3) != 0:
+            if self._params(self._capsule, k, pr[k], N_PARAMS) != 0:
                 raise RuntimeError(f"acados rejected the parameters of stage {k}")
         self._out_set(cfg, dims, out, N, b"x", xr[N])
-        if self._params(self._capsule, N, pr[N], 3) != 0:
+        if self._params(self._capsule, N, pr[N], N_PARAMS) != 0:
             raise RuntimeError(f"acados rejected the parameters of stage {N}")
         self._con_set(cfg, dims, self._in, 0, b"lbx", self._x0_addr)
         self._con_set(cfg, dims, self._in, 0, b"ubx", self._x0_addr)
@@ -290,6 +295,7 @@ class AcadosRtiBackend:
         x0: np.ndarray,
         x_trg: np.ndarray,
         obstacle: np.ndarray,
+        disturbance: np.ndarray,
         x_guess: np.ndarray,
         du_guess: np.ndarray,
     ) -> BackendSolution:
@@ -298,8 +304,9 @@ class AcadosRtiBackend:
         self._set_target(x_trg)
         io.x_in[:] = x_guess
         io.u_in[:] = du_guess
-        io.p_in[:] = obstacle
-        io.p_in[0] = x0[POS] + _STAGE0_OFFSET_M
+        io.p_in[:, :3] = obstacle
+        io.p_in[0, :3] = x0[POS] + _STAGE0_OFFSET_M
+        io.p_in[:, 3:] = disturbance
         io.x0[:] = x0
         io.push()
         n_iter = self.problem.config.rti_warmup_iterations if self._first else 1

@@ -29,6 +29,7 @@ class Backend(Protocol):
         x0: np.ndarray,
         x_trg: np.ndarray,
         obstacle: np.ndarray,
+        disturbance: np.ndarray,
         x_guess: np.ndarray,
         du_guess: np.ndarray,
     ) -> BackendSolution: ...
@@ -109,15 +110,23 @@ class MPC:
         state: np.ndarray,
         target_m: np.ndarray,
         obstacle_m: np.ndarray | None = None,
+        disturbance_mps2: np.ndarray | None = None,
     ) -> MPCSolution:
         """Plan from ``state`` (13,) to hover at ``target_m`` (3,) (m).
 
         :param obstacle_m: the obstacle's position (3,) or its prediction at each stage
             (N+1, 3) (m); may be None when obstacle avoidance is off.
+        :param disturbance_mps2: estimated constant world-frame acceleration disturbance
+            (3,) (m/s^2), e.g. from a heavier drone; None = 0 (the report's model).
         """
         x0 = _finite("state", state, (NX,))
         target = _finite("target_m", target_m, (3,))
         obstacle = self.obstacle_stages(obstacle_m)
+        disturbance = (
+            np.zeros(3)
+            if disturbance_mps2 is None
+            else _finite("disturbance_mps2", disturbance_mps2, (3,))
+        )
         x_trg = self.problem.target_state(target)
         t0 = time.perf_counter()
 
@@ -134,7 +143,7 @@ class MPC:
 
         x_guess, du_guess = self._initial_guess(x0)
         try:
-            raw = self.backend.solve(x0, x_trg, obstacle, x_guess, du_guess)
+            raw = self.backend.solve(x0, x_trg, obstacle, disturbance, x_guess, du_guess)
         except RuntimeError as e:  # a solver crash is a failed solve, not an exception
             raw = BackendSolution(False, x_guess, du_guess, -1, f"solver error: {e}")
         if raw.success and np.all(np.isfinite(raw.states)) and np.all(np.isfinite(raw.du)):

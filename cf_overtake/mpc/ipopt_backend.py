@@ -28,6 +28,7 @@ class _OptiHandles:
     x0: ca.MX
     x_trg: ca.MX
     obstacle: ca.MX
+    disturbance: ca.MX
 
 
 def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHandles:
@@ -36,7 +37,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
     :param expand: expand the MX graph to SX (faster evaluations, slower to build).
     """
     N = problem.N
-    F = rk4_step(problem.params, problem.config.dt_s)
+    F = rk4_step(problem.params, problem.config.dt_s, with_disturbance=True)
     opti = ca.Opti()
 
     # ---- decision variables: states zeta_0..N, scaled controls du_0..N-1, slacks s_1..N
@@ -44,10 +45,12 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
     DU = opti.variable(NU, N)
     S = opti.variable(len(SOFT_STATE_IDX), N)
 
-    # ---- parameters: current state, target state, obstacle position at each stage
+    # ---- parameters: current state, target state, obstacle position at each stage,
+    #      estimated acceleration disturbance (world, m/s^2)
     x0 = opti.parameter(NX)
     x_trg = opti.parameter(NX)
     obstacle = opti.parameter(3, N + 1)
+    disturbance = opti.parameter(3)
 
     # ---- objective (1)-(2), a terminal cost, slack penalties
     Q, R, QN = problem.Q, problem.R, problem.Q_terminal
@@ -64,7 +67,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
     # ---- dynamics: close the gaps (4)
     for k in range(N):
         u_rpm = problem.hover_rpm + problem.scale_rpm * DU[:, k]
-        opti.subject_to(X[:, k + 1] == F(X[:, k], u_rpm))
+        opti.subject_to(X[:, k + 1] == F(X[:, k], u_rpm, disturbance))
 
     # ---- path constraints (5)-(7), stages 1..N (stage 0 is fixed by (3))
     r2 = problem.keepout_radius_m**2
@@ -88,7 +91,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
         {"print_time": False, "error_on_fail": False, "expand": expand},
         {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-8},
     )
-    return _OptiHandles(opti, X, DU, S, x0, x_trg, obstacle)
+    return _OptiHandles(opti, X, DU, S, x0, x_trg, obstacle, disturbance)
 
 
 class IpoptBackend:
@@ -110,6 +113,7 @@ class IpoptBackend:
         x0: np.ndarray,
         x_trg: np.ndarray,
         obstacle: np.ndarray,
+        disturbance: np.ndarray,
         x_guess: np.ndarray,
         du_guess: np.ndarray,
     ) -> BackendSolution:
@@ -122,6 +126,7 @@ class IpoptBackend:
         opti.set_value(h.x0, x0)
         opti.set_value(h.x_trg, x_trg)
         opti.set_value(h.obstacle, obstacle.T)
+        opti.set_value(h.disturbance, disturbance)
         opti.set_initial(h.X, x_guess.T)
         opti.set_initial(h.DU, du_guess.T)
         opti.set_initial(h.S, 0)

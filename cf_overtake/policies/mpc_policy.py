@@ -1,0 +1,244 @@
+"""The MPC expert as a policy of CfOvertake-v0.
+
+Each ``act``:
+
+1. reads the observation back into the model's state, the target and the obstacle
+   (:func:`cf_overtake.envs.observation.split_observation`);
+2. compensates the known delays (the report's predictor zeta_hat_{k+1}): the state is
+   ``observation_delay_steps`` old, and the action computed now is applied
+   ``action_delay_steps`` later, so the state is predicted with the model over those
+   steps under the rotor speeds already sent;
+3. estimates a constant world-frame acceleration disturbance from what the model
+   mispredicted over the last step (offset-free MPC: a heavier or weaker drone than the
+   model, measured to hover 5 cm low at +7 % mass without it);
+4. predicts the obstacle over the horizon (constant velocity from the observation, or
+   the scenario's true motion when privileged);
+5. solves the MPC and returns its first control as a normalised action, for either
+   control mode of the env.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from cf_overtake import quaternion as quat
+from cf_overtake.dynamics import QUAT, RATE, VEL, rk4_step
+from cf_overtake.envs.actions import AttitudeCommand, ControlMode, attitude_to_action, rpm_to_action
+from cf_overtake.envs.observation import split_observation
+from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.mpc.config import MPCConfig
+from cf_overtake.mpc.controller import MPC
+from cf_overtake.mpc.solution import MPCSolution
+from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
+from cf_overtake.policies.base import PolicyDiagnostics
+
+__all__ = ["MPCPolicy", "ObstaclePrediction", "EnvSpec"]
+
+
+class ObstaclePrediction(StrEnum):
+    """How the policy predicts the other drone over the horizon."""
+
+    CONSTANT_VELOCITY = "constant_velocity"
+    """From the observed position and velocity (what a real flight can do)."""
+    PRIVILEGED = "privileged"
+    """The scenario's true motion (needs :meth:`MPCPolicy.set_scenario`)."""
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """What a policy must know of the env it acts in.
+
+    :param control: the env's control mode.
+    :param control_dt_s: env step (s).
+    :param action_delay_steps: tau_t in control steps.
+    :param observation_delay_steps: tau_r in control steps.
+    :param params: the nominal drone (the model; the env may randomise its own).
+    """
+
+    control: ControlMode = ControlMode.ROTOR_SPEEDS
+    control_dt_s: float = 0.02
+    action_delay_steps: int = 0
+    observation_delay_steps: int = 0
+    params: CrazyflieParams = DEFAULT_PARAMS
+
+    @classmethod
+    def from_env_config(cls, env_config: dict[str, Any] | None) -> EnvSpec:
+        """From the keyword arguments given to the env (unrelated keys are ignored)."""
+        cfg = env_config or {}
+        return cls(
+            control=ControlMode(cfg.get("control", ControlMode.ROTOR_SPEEDS)),
+            control_dt_s=float(cfg.get("control_dt_s", 0.02)),
+            action_delay_steps=int(cfg.get("action_delay_steps", 0)),
+            observation_delay_steps=int(cfg.get("observation_delay_steps", 0)),
+            params=cfg.get("params", DEFAULT_PARAMS),
+        )
+
+
+class MPCPolicy:
+    """The MPC expert behind the :class:`cf_overtake.policies.base.Policy` interface.
+
+    :param config: the MPC's settings (its dt_s is set to the env's control period).
+    :param env: the env it acts in.
+    :param prediction: how the obstacle is predicted.
+    :param compensate_delay: predict the state over the known delays.
+    :param disturbance_gain: per-step gain of the disturbance estimate in [0, 1] (0: off);
+        0.05 at 50 Hz is a 0.4 s time constant.
+    :param disturbance_limit_mps2: bound on each component of the estimate (m/s^2).
+    """
+
+    def __init__(
+        self,
+        config: MPCConfig | None = None,
+        env: EnvSpec | None = None,
+        prediction: str | ObstaclePrediction = ObstaclePrediction.CONSTANT_VELOCITY,
+        compensate_delay: bool = True,
+        disturbance_gain: float = 0.05,
+        disturbance_limit_mps2: float = 3.0,
+    ) -> None:
+        if not 0.0 <= disturbance_gain <= 1.0:
+            raise ValueError(f"disturbance_gain must lie in [0, 1], got {disturbance_gain!r}")
+        self.env = env or EnvSpec()
+        self.config = (config or MPCConfig()).with_(dt_s=self.env.control_dt_s)
+        try:
+            self.prediction = ObstaclePrediction(prediction)
+        except ValueError:
+            raise ValueError(
+                f"unknown obstacle prediction {prediction!r}; "
+                f"choose from {[p.value for p in ObstaclePrediction]}"
+            ) from None
+        self.compensate_delay = compensate_delay
+        self.disturbance_gain = float(disturbance_gain)
+        self.disturbance_limit_mps2 = float(disturbance_limit_mps2)
+        self.mpc = MPC(self.config, self.env.params)
+        self._plant = rk4_step(self.env.params, self.env.control_dt_s, with_disturbance=True)
+        self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
+        # Rotor speeds sent, oldest first: [0] acted between the previous observation and
+        # this one; [1:] act between this observation and the coming action.
+        self._sent: deque[np.ndarray] = deque(maxlen=self._n_pending + 1)
+        self._prev_state: np.ndarray | None = None
+        self.disturbance_mps2 = np.zeros(3)
+        self._scenario: Scenario | None = None
+        self._steps = 0
+        self._diag = PolicyDiagnostics()
+        self.reset()
+
+    # ------------------------------------------------------------------ interface
+    def reset(self) -> None:
+        """New episode: cold solver, hover assumed for the actions in flight."""
+        self.mpc.reset()
+        hover = np.full(4, self.env.params.hover_rpm)
+        self._sent.clear()
+        for _ in range(self._n_pending + 1):
+            self._sent.append(hover)
+        self._prev_state = None
+        self.disturbance_mps2 = np.zeros(3)
+        self._steps = 0
+        self._diag = PolicyDiagnostics()
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """The scenario of the coming episode (used by privileged prediction)."""
+        self._scenario = scenario
+
+    @property
+    def diagnostics(self) -> PolicyDiagnostics:
+        """Compute time, status and plan of the last action."""
+        return self._diag
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The normalised action (float32, 4) for this observation."""
+        t0 = time.perf_counter()
+        o = np.asarray(obs, dtype=np.float64)
+        if o.shape != (26,) or not np.all(np.isfinite(o)):
+            raise ValueError(
+                f"observation must be 26 finite numbers (CfOvertake-v0 layout), got "
+                f"shape {o.shape} with {int(np.sum(~np.isfinite(o)))} non-finite entries"
+            )
+        parts = split_observation(o)
+        measured = parts["ego_state"]
+        measured[QUAT] = quat.normalize(measured[QUAT])
+        self._update_disturbance(measured)
+        state = self._predict_state(measured)
+        obstacle = self._predict_obstacle(parts["obstacle_pos"], parts["obstacle_vel"])
+        sol = self.mpc.solve(state, parts["target"], obstacle, self.disturbance_mps2)
+        action = self._to_action(sol)
+        self._sent.append(sol.u0_rpm)
+        self._steps += 1
+        self._diag = PolicyDiagnostics(
+            compute_ms=1e3 * (time.perf_counter() - t0),
+            status=sol.status.value,
+            plan_states=sol.states,
+            plan_controls=sol.controls_rpm,
+            extra={
+                "solve_ms": sol.solve_ms,
+                "message": sol.message,
+                "disturbance_mps2": self.disturbance_mps2.copy(),
+            },
+        )
+        return action
+
+    # ------------------------------------------------------------------ internals
+    def _step_model(self, x: np.ndarray, u_rpm: np.ndarray) -> np.ndarray:
+        return np.asarray(self._plant(x, u_rpm, self.disturbance_mps2)).ravel()
+
+    def _update_disturbance(self, measured: np.ndarray) -> None:
+        """d <- d + gain * (world-velocity residual of the last step) / dt, bounded."""
+        prev, self._prev_state = self._prev_state, measured
+        if prev is None or self.disturbance_gain == 0.0:
+            return
+        predicted = self._step_model(prev, self._sent[0])
+        residual = quat.rotate(measured[QUAT], measured[VEL]) - quat.rotate(
+            quat.normalize(predicted[QUAT]), predicted[VEL]
+        )
+        d = self.disturbance_mps2 + self.disturbance_gain * residual / self.env.control_dt_s
+        lim = self.disturbance_limit_mps2
+        self.disturbance_mps2 = np.clip(d, -lim, lim)
+
+    def _predict_state(self, state: np.ndarray) -> np.ndarray:
+        """zeta at the time the coming action takes effect (delay compensation)."""
+        if not (self.compensate_delay and self._n_pending):
+            return state
+        x = state
+        for u in list(self._sent)[1:]:
+            x = self._step_model(x, u)
+        x[QUAT] = quat.normalize(x[QUAT])
+        return x
+
+    def _lookahead_s(self) -> float:
+        """How far ahead of the observation the plan starts (s)."""
+        return (self._n_pending if self.compensate_delay else 0) * self.env.control_dt_s
+
+    def _predict_obstacle(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """The obstacle's positions at the N+1 stages (N+1, 3) (m)."""
+        N, dt = self.config.horizon, self.config.dt_s
+        t = self._lookahead_s() + dt * np.arange(N + 1)
+        if self.prediction is ObstaclePrediction.PRIVILEGED:
+            if self._scenario is None:
+                raise RuntimeError(
+                    "privileged obstacle prediction needs the scenario: call "
+                    "policy.set_scenario(env.unwrapped.scenario) after each reset"
+                )
+            now = self._steps * self.env.control_dt_s
+            return np.array([self._scenario.obstacle_state(now + tk)[0] for tk in t])
+        return position + velocity * t[:, None]
+
+    def _to_action(self, sol: MPCSolution) -> np.ndarray:
+        """The first control in the env's action space."""
+        params = self.env.params
+        if self.env.control is ControlMode.ROTOR_SPEEDS:
+            return np.clip(rpm_to_action(sol.u0_rpm, params), -1.0, 1.0)
+        # Attitude mode: the plan's next attitude, yaw rate and collective thrust.
+        nxt = sol.states[1] if sol.states.shape[0] > 1 else sol.states[0]
+        roll, pitch, _ = quat.to_euler(quat.normalize(nxt[QUAT]))
+        command = AttitudeCommand(
+            roll_rad=float(roll),
+            pitch_rad=float(pitch),
+            yaw_rate_radps=float(nxt[RATE][2]),
+            thrust_n=float(params.ct_n_per_rpm2 * np.sum(sol.u0_rpm**2)),
+        )
+        return np.clip(attitude_to_action(command, params), -1.0, 1.0)
