@@ -21,6 +21,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     mpc = sub.add_parser("mpc", help="ipopt-seed vs the real-time solver on the model closed loops")
     mpc.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
     mpc.add_argument("--quick", action="store_true", help="0.3 s per case (for tests)")
+    env = sub.add_parser("env", help="CfOvertake-v0 steps per second (one process, vectorised)")
+    env.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
+    env.add_argument("--seconds", type=float, default=5.0, help="duration of each run (s)")
     args = parser.parse_args(argv)
 
     if args.what == "mpc":
@@ -33,6 +36,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             json.dump(report["speedup"], sys.stdout)
             print()
+    elif args.what == "env":
+        from cf_overtake.envs.benchmark import format_table as env_table
+        from cf_overtake.envs.benchmark import run_env_benchmark
+
+        report = run_env_benchmark(duration_s=args.seconds, json_path=args.json)
+        print(env_table(report))
+        if args.json:
+            print(f"wrote {args.json}")
     return 0
 
 
