@@ -1,6 +1,11 @@
-"""`make demo`: fly the MPC expert and write figures, metrics (JSON) and a video.
+"""`make demo`: fly the MPC expert and write figures, metrics (JSON) and videos.
 
-Part 1 (model): the report's cases on the CasADi model, with the real-time solver.
+1. model: the report's cases on the CasADi model with the real-time solver (figures
+   like the report's Fig. 3-6);
+2. speed: a short ipopt-seed (the report's method) vs real-time solver comparison;
+3. MuJoCo: the expert flies CfOvertake-v0 on the report's scenario and on an overtake of
+   a moving drone, with one step of action delay, start jitter and mass +-10 %
+   (figures, an mp4 and metrics per scenario).
 """
 
 from __future__ import annotations
@@ -47,10 +52,34 @@ def run_model_demo(out_dir: Path, base_config: MPCConfig | None = None) -> dict[
     return metrics
 
 
+def run_mujoco_demo(
+    out_dir: Path, scenarios: tuple[str, ...] = ("seed", "overtake"), episodes: int = 6
+) -> dict[str, Any]:
+    """The expert in CfOvertake-v0: metrics, figures and a video per scenario."""
+    from cf_overtake.evaluate import EvalConfig, evaluate
+
+    metrics: dict[str, Any] = {}
+    for scenario in scenarios:
+        config = EvalConfig(policy="mpc", scenario=scenario, episodes=episodes)
+        m = evaluate(
+            config,
+            plots_dir=out_dir / "mujoco",
+            video_path=out_dir / "mujoco" / f"mpc_{scenario}.mp4",
+        )
+        m.pop("config")
+        metrics[scenario] = m
+    return metrics
+
+
 def main(out_dir: Path | None = None) -> Path:
     """Run the demo; returns the output folder."""
+    from cf_overtake.benchmark_mpc import run_mpc_benchmark
+
     out = out_dir or default_output_dir()
     out.mkdir(parents=True, exist_ok=True)
-    metrics = {"model": run_model_demo(out)}
+    metrics: dict[str, Any] = {"model": run_model_demo(out)}
+    speed = run_mpc_benchmark(quick=True)
+    metrics["solver_speed_quick"] = {"cases": speed["cases"], "speedup": speed["speedup"]}
+    metrics["mujoco"] = run_mujoco_demo(out)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return out

@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     from cf_overtake.demo import main as run
 
     out = run(args.out)
-    print(f"\nDemo outputs (figures, metrics.json, video) are in: {out.resolve()}")
+    print(f"\nDemo outputs (figures, metrics.json, videos) are in: {out.resolve()}")
     return 0
 
 
