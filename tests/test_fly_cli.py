@@ -128,3 +128,17 @@ def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_pat
     assert summary["reached_target"], summary
     assert summary["outcome"] == "landed"
     assert summary["counters"]["geofence"] == 0
+
+
+def test_fault_campaign_with_the_mpc_every_case_ends_safely(tmp_path: Path) -> None:
+    _require_load_policy()
+    out = tmp_path / "faults.json"
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--sim", "--fast", "--policy", "mpc", "--faults", "all",
+         "--seeds", "0-1", "--json", str(out)],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
+    summary = json.loads(out.read_text())
+    assert summary["safe"] == summary["total"] == 10
+    assert not any(case["geofence_breach"] for case in summary["cases"])

@@ -51,11 +51,13 @@ class ToyDrone:
         self.v = np.zeros(3)
         self.attitude = (0.0, 0.0)
         self.thrust_n = 0.0
+        self.locked = True  # the firmware's thrust lock
         self.rng = np.random.default_rng(0)
 
     def command(self, roll_deg: float, pitch_deg: float, yawrate: float, thrust: int) -> None:
+        self.locked = self.locked and thrust != 0
         self.attitude = (math.radians(roll_deg), math.radians(pitch_deg))
-        self.thrust_n = command_to_thrust(thrust)
+        self.thrust_n = 0.0 if self.locked else command_to_thrust(thrust)
 
     def stop(self) -> None:
         self.thrust_n = 0.0
@@ -110,6 +112,7 @@ class Rig:
         self.next_log_t = 0.0
         self.next_bat_t = 0.0
         self.lose_link_at = math.inf
+        self.drop_setpoints = 0  # lose this many setpoints first (a lossy link)
         cf = MagicMock(spec=Crazyflie)
         cf.connected = Caller()
         cf.connection_failed = Caller()
@@ -141,6 +144,9 @@ class Rig:
 
     def _setpoint(self, roll: float, pitch: float, yawrate: float, thrust: int) -> None:
         self.setpoint_times.append(self.clock.t)
+        if self.drop_setpoints > 0:
+            self.drop_setpoints -= 1
+            return
         self.drone.command(roll, pitch, yawrate, thrust)
 
     def tick(self, t: float, dt: float) -> None:
@@ -295,6 +301,7 @@ def test_flight_sequence_arm_unlock_stream_at_50_hz_land_stop_notify_close() -> 
     assert names[0] == "supervisor.send_arming_request"
     assert rig.calls.mock_calls[0] == call.supervisor.send_arming_request(True)
     assert rig.calls.mock_calls[1] == call.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+    assert rig.calls.mock_calls.count(call.commander.send_setpoint(0.0, 0.0, 0.0, 0)) == 1
     stream = [c for c in rig.calls.mock_calls[2:] if c[0] == "commander.send_setpoint"]
     assert all(c.args[3] > 0 for c in stream[:10])  # climbing after the unlock
     gaps = np.diff(rig.setpoint_times[1:])
@@ -303,6 +310,17 @@ def test_flight_sequence_arm_unlock_stream_at_50_hz_land_stop_notify_close() -> 
     _assert_ends_with_stop_notify_close(rig)
     assert result.policy_ticks > 0
     assert rig.drone.p[2] < CONFIG.motors_off_height_m  # motors off just above the ground
+
+
+def test_lost_unlock_is_sent_again_when_the_drone_does_not_lift_off() -> None:
+    rig = Rig()
+    rig.drop_setpoints = 1  # the one zero-thrust setpoint never arrives
+    result = _fly(rig)
+    assert result.outcome == Outcome.LANDED and result.policy_ticks > 0
+    zero = call.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+    assert rig.calls.mock_calls.count(zero) == 2
+    assert rig.names().count("supervisor.send_arming_request") == 2
+    _assert_ends_with_stop_notify_close(rig)
 
 
 def test_policy_exception_lands_then_stop_notify_close() -> None:

@@ -11,7 +11,11 @@ import pytest
 
 from cf_overtake.dynamics import hover_control, hover_state, rk4_step
 from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action, rpm_to_action
-from cf_overtake.hardware.control import HoverController, predict_attitude_command
+from cf_overtake.hardware.control import (
+    HoverController,
+    plan_attitude_command,
+    predict_attitude_command,
+)
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
 from cf_overtake.hardware.telemetry import LiveView, TickRecord
 from cf_overtake.params import DEFAULT_FIRMWARE
@@ -83,6 +87,18 @@ def test_hover_controller_tilts_towards_the_reference_and_carries_the_weight() -
     left = HoverController(P).command(hover_state(), np.array([0.0, 0.3, 0.5]))
     assert forward.pitch_rad > 0 and abs(forward.roll_rad) < 1e-9  # nose down to +x
     assert left.roll_rad < 0  # roll left (left side down) to +y
+
+
+def test_plan_setpoint_is_the_attitude_a_few_stages_ahead_and_the_mean_thrust() -> None:
+    states = np.array([hover_state() for _ in range(6)])
+    for k in range(6):  # the plan rolls by 0.05 rad per stage
+        states[k, 3:7] = [math.cos(0.025 * k), math.sin(0.025 * k), 0.0, 0.0]
+    controls = hover_control(P) * np.linspace(1.0, 1.1, 5)[:, None]
+    command = plan_attitude_command(states, controls, start=1, lookahead=2, params=P)
+    assert command.roll_rad == pytest.approx(0.05 * 3)
+    thrust = P.ct_n_per_rpm2 * np.mean(np.sum(controls[1:3] ** 2, axis=1))
+    assert command.thrust_n == pytest.approx(thrust)
+    assert plan_attitude_command(states, controls, start=5) is None  # plan used up
 
 
 def test_attitude_mode_uses_the_env_action_map() -> None:

@@ -21,7 +21,7 @@ from cf_overtake.dynamics import QUAT, RATE, VEL
 from cf_overtake.envs.actions import AttitudeCommand
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
-__all__ = ["HoverController", "predict_attitude_command", "level_hover"]
+__all__ = ["HoverController", "predict_attitude_command", "plan_attitude_command", "level_hover"]
 
 
 def level_hover(thrust_n: float) -> AttitudeCommand:
@@ -147,3 +147,36 @@ def predict_attitude_command(
         float(euler_rates[2]),
         thrust,
     )
+
+
+def plan_attitude_command(
+    plan_states: np.ndarray,
+    plan_controls_rpm: np.ndarray,
+    start: int = 0,
+    lookahead: int = 4,
+    params: CrazyflieParams = DEFAULT_PARAMS,
+) -> AttitudeCommand | None:
+    """The setpoint of a plan: its attitude ``lookahead`` stages after ``start``.
+
+    The onboard PID reaches an attitude setpoint with a lag (the attitude loop's
+    1 / kp = 0.17 s) and the setpoint arrives a link latency late, so the plan's
+    attitude a few stages ahead is the one to ask for now; the yaw rate is the plan's
+    Euler yaw rate there and the thrust the mean collective thrust Ct sum(Omega^2) of
+    the controls in between.
+
+    :param plan_states: predicted states (N+1, 13), stage 0 = the plan's start.
+    :param plan_controls_rpm: predicted rotor speeds (N, 4) (RPM).
+    :param start: the stage that is "now" (> 0 for an older plan, after an overrun).
+    :param lookahead: stages ahead of start (-); 4 = 80 ms at 50 Hz.
+    :returns: the command, or None if the plan has no control left at ``start``.
+    """
+    states = np.asarray(plan_states, dtype=float)
+    controls = np.asarray(plan_controls_rpm, dtype=float)
+    if not 0 <= start < len(controls):
+        return None
+    k = min(start + max(lookahead, 1), len(states) - 1)
+    roll, pitch, _ = quat.to_euler(quat.normalize(states[k][QUAT]))
+    yaw_rate = _euler_rates(roll, pitch, states[k][RATE])[2]
+    u = np.clip(controls[start : max(k, start + 1)], 0.0, params.rpm_max)
+    thrust = params.ct_n_per_rpm2 * float(np.mean(np.sum(u**2, axis=1)))
+    return AttitudeCommand(float(roll), float(pitch), float(yaw_rate), thrust)

@@ -89,6 +89,9 @@ class FlightConfig:
     :param settle_s: hover this long within settle_tolerance_m before the hand-over (s).
     :param settle_tolerance_m: position tolerance of the hover before the hand-over (m).
     :param takeoff_timeout_s: land if the hover is not reached by then (s).
+    :param liftoff_check_s: still on the floor this long into the take-off: arm and
+        unlock again (a lost packet) (s).
+    :param liftoff_attempts: give up (and stop) after this many take-off attempts (-).
     :param policy_timeout_s: land if the target is not reached by then (s).
     :param target_tolerance_m: the target counts as reached within this distance (m).
     :param hold_at_target_s: keep the policy flying this long after reaching it (s).
@@ -113,6 +116,8 @@ class FlightConfig:
     settle_s: float = 1.0
     settle_tolerance_m: float = 0.05
     takeoff_timeout_s: float = 15.0
+    liftoff_check_s: float = 1.0
+    liftoff_attempts: int = 3
     policy_timeout_s: float = 15.0
     target_tolerance_m: float = 0.05
     hold_at_target_s: float = 0.5
@@ -224,6 +229,7 @@ class _Flight:
         self.blind: dict[str, float] = {}
         self.last_state: np.ndarray | None = None
         self.interrupts = 0
+        self.liftoff_attempts = 1
         self.armed = False
         self.stop_sent = False
         self.compute_ms: list[float] = []
@@ -379,9 +385,11 @@ class _Flight:
         raise AssertionError(self.phase)
 
     # ------------------------------------------------------------------ phases
-    def _takeoff(self, state: np.ndarray, t_rel: float) -> AttitudeCommand:
+    def _takeoff(self, state: np.ndarray, t_rel: float) -> AttitudeCommand | None:
         cfg = self.config
         tau = t_rel - self.phase_t0
+        if tau >= cfg.liftoff_check_s and state[2] < self.takeoff_origin[2] + 0.03:
+            return self._retry_liftoff(t_rel)
         origin, start = self.takeoff_origin, self.start
         climb = max(start[2] - origin[2], 0.0)
         t_climb = 1.5 * climb / cfg.takeoff_speed_mps  # smoothstep: peak = 1.5 x mean speed
@@ -410,6 +418,21 @@ class _Flight:
         if tau > cfg.takeoff_timeout_s and self.phase == Phase.TAKEOFF:
             self.enter(Phase.LAND, t_rel, f"hover at the start not reached in {tau:.0f} s")
         return target
+
+    def _retry_liftoff(self, t_rel: float) -> None:
+        """Still on the floor: the arming request or the unlock was lost; send both again."""
+        if self.liftoff_attempts >= self.config.liftoff_attempts:
+            self.enter(Phase.LAND, t_rel, f"no lift-off after {self.liftoff_attempts} attempts "
+                       "(arming or thrust unlock lost? propellers? battery?)")
+            return None
+        self.liftoff_attempts += 1
+        logger.warning("no lift-off: arming and unlocking again (attempt %d)",
+                       self.liftoff_attempts)
+        self.link.arm()
+        self.link.send_setpoint(ZERO_SETPOINT)
+        self.phase_t0 = t_rel
+        self.hover.reset()
+        return None
 
     def _hand_over(self, t_rel: float) -> None:
         self.runner.reset()

@@ -2,15 +2,23 @@
 
 The policy's action (in the env's action space) becomes an attitude command:
 
-- ``control="attitude"``: the env's own map, :func:`cf_overtake.envs.actions.action_to_attitude`
-  (the plan's next attitude, yaw rate and collective thrust);
-- ``control="rotor_speeds"``: the rotor speeds of ``action_to_rpm`` predicted one step
-  ahead with the model (:func:`cf_overtake.hardware.control.predict_attitude_command`).
+- ``control="attitude"``: the env's own map, :func:`cf_overtake.envs.actions.action_to_attitude`;
+- ``control="rotor_speeds"`` with a plan (the MPC: ``diagnostics.plan_states`` and
+  ``plan_controls``): the plan's attitude ``plan_lookahead_steps`` ahead, its yaw rate
+  and the mean collective thrust (:func:`cf_overtake.hardware.control.plan_attitude_command`);
+- ``control="rotor_speeds"`` without a plan (a network): the rotor speeds of
+  ``action_to_rpm`` predicted one step ahead with the model
+  (:func:`cf_overtake.hardware.control.predict_attitude_command`).
+
+Measured in the simulated link (``seed`` scenario, MPC): the plan 4 steps ahead flies
+smoothly; the one-step prediction of the MPC's first control makes the setpoints
+chatter (the MPC keeps correcting the onboard PID's lag), a low-pass on them made it
+crash.
 
 **Compute overrun.** If ``act`` takes longer than the deadline, the tick sends the
-previous plan's next control instead (``plan_controls[k - k_plan]`` of the last plan the
-policy returned, rotor speeds through the model), or holds the last command if there
-is no plan left, and counts an overrun. In real time the policy runs in a worker
+previous plan's next control instead (the plan's stage ``k - k_plan``, as above; only
+rotor speeds: through the model), or holds the last command if there is no plan left,
+and counts an overrun. In real time the policy runs in a worker
 thread and a late answer becomes the plan for the next ticks; with a simulated clock
 (``threaded=False``) the call is waited for and judged by its measured wall time.
 """
@@ -30,7 +38,7 @@ from cf_overtake.envs.actions import (
     action_to_attitude,
     action_to_rpm,
 )
-from cf_overtake.hardware.control import predict_attitude_command
+from cf_overtake.hardware.control import plan_attitude_command, predict_attitude_command
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
 
@@ -83,6 +91,7 @@ class PolicyStep:
 class _Plan:
     tick: int
     action: np.ndarray
+    states: np.ndarray | None
     controls_rpm: np.ndarray | None
 
 
@@ -99,6 +108,8 @@ class PolicyRunner:
     :param dt_s: control period (s).
     :param deadline_s: longest compute time allowed (s).
     :param threaded: run ``act`` in a worker thread with a real-time deadline.
+    :param plan_lookahead_steps: stages of the plan ahead of now to take the attitude
+        from (-); 0 = never use the plan, always the one-step prediction.
     """
 
     def __init__(
@@ -109,8 +120,10 @@ class PolicyRunner:
         dt_s: float = 0.02,
         deadline_s: float | None = None,
         threaded: bool = True,
+        plan_lookahead_steps: int = 4,
     ) -> None:
         self.policy = policy
+        self.plan_lookahead_steps = plan_lookahead_steps
         self.control = ControlMode(control)
         self.params = params
         self.dt_s = dt_s
@@ -139,7 +152,17 @@ class PolicyRunner:
 
     def _adopt(self, tick: int, action: np.ndarray, diag: PolicyDiagnostics) -> None:
         controls = None if diag.plan_controls is None else np.array(diag.plan_controls, float)
-        self._plan = _Plan(tick, action, controls)
+        states = None if diag.plan_states is None else np.array(diag.plan_states, float)
+        self._plan = _Plan(tick, action, states, controls)
+
+    def _from_plan(self, offset: int) -> AttitudeCommand | None:
+        plan = self._plan
+        if (plan is None or plan.states is None or plan.controls_rpm is None
+                or self.plan_lookahead_steps <= 0):
+            return None
+        return plan_attitude_command(
+            plan.states, plan.controls_rpm, offset, self.plan_lookahead_steps, self.params
+        )
 
     def step(self, tick: int, obs: np.ndarray, state: np.ndarray) -> PolicyStep:
         """The command for this tick (tick counts control periods, 0 at the hand-over)."""
@@ -188,12 +211,20 @@ class PolicyRunner:
 
     def _fresh(self, action: np.ndarray, state: np.ndarray, compute_ms: float,
                status: str) -> PolicyStep:
-        target = action_to_target(action, self.control, state, self.params, self._step)
+        target = None
+        if self.control is ControlMode.ROTOR_SPEEDS:
+            target = self._from_plan(0)
+        if target is None:
+            target = action_to_target(action, self.control, state, self.params, self._step)
         self._last_target = target
         return PolicyStep(target, action, compute_ms, overrun=False, status=status)
 
     def _fallback(self, tick: int, state: np.ndarray, compute_ms: float) -> PolicyStep:
         plan = self._plan
+        from_plan = None if plan is None else self._from_plan(tick - plan.tick)
+        if from_plan is not None:
+            self._last_target = from_plan
+            return PolicyStep(from_plan, None, compute_ms, True, "fallback_plan")
         if plan is not None and plan.controls_rpm is not None:
             offset = tick - plan.tick
             if 0 <= offset < len(plan.controls_rpm):
