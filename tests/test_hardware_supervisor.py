@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
+from cf_overtake import quaternion as quat
 from cf_overtake.hardware.link import StateEstimate
 from cf_overtake.hardware.supervisor import (
     Geofence,
@@ -67,6 +70,19 @@ def test_floor_applies_only_when_asked_for_take_off_and_landing_pass_below() -> 
     low = _estimate(1.0, (0.0, 0.0, 0.05))
     assert _check(sup, 1.0, low, floor=False).action == SafetyAction.CONTINUE
     assert _check(sup, 1.0, low, floor=True).action == SafetyAction.STOP
+
+
+def test_too_fast_or_too_tilted_is_a_loss_of_control_and_lands() -> None:
+    sup = SafetySupervisor()
+    fast = _estimate(1.0)
+    fast.state[7] = 2.0
+    verdict = _check(sup, 1.0, fast)
+    assert verdict.action == SafetyAction.LAND and "speed" in verdict.reason
+    tilted = _estimate(1.02)
+    tilted.state[3:7] = quat.from_euler(math.radians(50), 0.0, 0.0)
+    verdict = _check(sup, 1.02, tilted)
+    assert verdict.action == SafetyAction.LAND and "tilt" in verdict.reason
+    assert sup.counters.envelope == 1
 
 
 def test_link_lost_wins_over_everything() -> None:

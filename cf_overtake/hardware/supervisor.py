@@ -11,6 +11,8 @@ no fresh estimate for     level hover setpoint (roll = pitch = 0, hover  ``stale
 ... for > blind_land      ... then land without feedback                 ``blind_landings``
 geofence breach           land; stop the motors if already below         ``geofence``
                           ``stop_below_m``
+out of the flight         land (the host's position controller takes     ``envelope``
+envelope (speed, tilt)    over from the policy)
 battery < critical        land                                           ``battery``
 battery < low at start    refuse to take off (:class:`LowBatteryError`)  -
 policy slower than the    the previous plan's next control (the flight   ``overruns``
@@ -24,11 +26,13 @@ packets mean the estimator has frozen, which is treated like no packets at all.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
 
+from cf_overtake import quaternion as quat
 from cf_overtake.hardware.link import LinkError, StateEstimate
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
@@ -103,6 +107,8 @@ class SupervisorConfig:
     :param stop_below_m: a breach below this height stops the motors instead of landing (m).
     :param stale_after_s: no fresh estimate for this long -> level hover (s).
     :param blind_land_after_s: ... for this long -> land without feedback (s).
+    :param max_speed_mps: faster than this (world frame) is a loss of control (m/s).
+    :param max_tilt_rad: tilted more than this is a loss of control (rad).
     :param vbat_low_v: refuse to take off below this battery voltage (V).
     :param vbat_critical_v: land below this voltage in flight (V).
     """
@@ -111,6 +117,8 @@ class SupervisorConfig:
     stop_below_m: float = 0.15
     stale_after_s: float = 0.1
     blind_land_after_s: float = 0.5
+    max_speed_mps: float = 1.5
+    max_tilt_rad: float = math.radians(45.0)
     vbat_low_v: float = DEFAULT_FIRMWARE.vbat_low_v
     vbat_critical_v: float = DEFAULT_FIRMWARE.vbat_critical_v
 
@@ -135,6 +143,7 @@ class SupervisorCounters:
     stale: int = 0
     blind_landings: int = 0
     geofence: int = 0
+    envelope: int = 0
     battery: int = 0
     overruns: int = 0
     link_lost: int = 0
@@ -151,6 +160,7 @@ class SafetySupervisor:
         self._stale = False
         self._link_lost = False
         self._in_breach = False
+        self._out_of_envelope = False
 
     def preflight(self, vbat_v: float | None) -> None:
         """Refuse take-off on a low or unknown battery (raises :class:`LowBatteryError`)."""
@@ -171,6 +181,18 @@ class SafetySupervisor:
         if estimate.raw != self._last_raw or not estimate.raw:
             self._last_raw = estimate.raw
             self._last_fresh_s = estimate.received_s
+
+    def _envelope(self, state: np.ndarray) -> str:
+        """How the state leaves the flight envelope (speed, tilt), or ""."""
+        rotation = quat.rotation_matrix(state[3:7])
+        speed = float(np.linalg.norm(state[7:10]))  # |v| is the same in both frames
+        tilt = math.acos(float(np.clip(rotation[2, 2], -1.0, 1.0)))
+        if speed > self.config.max_speed_mps:
+            return f"speed {speed:.2f} m/s above {self.config.max_speed_mps} m/s"
+        if tilt > self.config.max_tilt_rad:
+            limit = math.degrees(self.config.max_tilt_rad)
+            return f"tilt {math.degrees(tilt):.0f} deg above {limit:.0f} deg"
+        return ""
 
     def estimate_age_s(self, now_s: float) -> float:
         """Time since the last fresh estimate (s); inf before the first one."""
@@ -227,6 +249,14 @@ class SafetySupervisor:
                 return Verdict(SafetyAction.STOP, f"geofence: {breach}, already low")
             return Verdict(SafetyAction.LAND, f"geofence: {breach}")
         self._in_breach = False
+
+        envelope = self._envelope(estimate.state)
+        if envelope:
+            if not self._out_of_envelope:
+                self._out_of_envelope = True
+                self.counters.envelope += 1
+            return Verdict(SafetyAction.LAND, f"flight envelope: {envelope}")
+        self._out_of_envelope = False
 
         if vbat_v is not None and vbat_v < self.config.vbat_critical_v:
             if self.counters.battery == 0:  # one event: it does not recover in flight
