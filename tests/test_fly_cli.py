@@ -108,15 +108,24 @@ def test_fault_campaign_cli_prints_the_table_and_writes_json(tmp_path: Path, cap
     assert {c["fault"] for c in summary["cases"]} == {"link_drop", "frozen_estimator"}
 
 
-def _require_load_policy() -> None:
+def _require_load_policy(name: str = "mpc") -> None:
     policies = pytest.importorskip("cf_overtake.policies")
     if not hasattr(policies, "load_policy"):
         pytest.skip("cf_overtake.policies.load_policy has not landed yet")
+    if name == "nn" and not (ROOT / "agents" / "student.zip").is_file():
+        pytest.skip("the distilled student (agents/student.zip) does not exist yet")
 
 
-@pytest.mark.parametrize("policy", ["mpc"])
-def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_path: Path) -> None:
+def test_missing_policy_file_is_a_one_line_error(capsys) -> None:
     _require_load_policy()
+    assert app.main(FlyArgs(sim=True, fast=True, live=False, policy="no/such/policy.zip")) == 2
+    err = capsys.readouterr().err
+    assert "unknown policy" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("policy", ["mpc", "nn"])
+def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_path: Path) -> None:
+    _require_load_policy(policy)
     out = tmp_path / "summary.json"
     done = subprocess.run(
         [sys.executable, str(SCRIPT), "--sim", "--fast", "--policy", policy, "--no-live",

@@ -293,10 +293,14 @@ def main(args: FlyArgs) -> int:
         return 130
     if args.faults:
         return 0 if summary["safe"] == summary["total"] else 1
-    if not args.json_path and not args.faults:
+    if args.dry_run:
+        print(f"dry run: {summary['policy_ticks']} setpoints computed, none sent")
+    elif not args.json_path:
         outcome = summary["outcome"]
         reached = "reached the target" if summary["reached_target"] else "did not reach it"
         final = summary["final_distance_to_target_m"]
         final_txt = "" if final is None or math.isnan(final) else f", {final:.3f} m from it"
         print(f"{outcome}: {summary['reason']} ({reached}{final_txt})")
+    if "files" in summary and not args.json_path:
+        print(f"flight log: {summary['files']['npz']}")
     return 0
