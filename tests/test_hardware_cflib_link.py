@@ -34,7 +34,7 @@ from cf_overtake.hardware.conversions import (
     encode_state_estimate,
     log_block_size_bytes,
 )
-from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
+from cf_overtake.hardware.flight import EstimateError, FlightConfig, Outcome, fly
 from cf_overtake.hardware.link import LinkConnectionError, NoRadioError
 from cf_overtake.hardware.supervisor import LowBatteryError
 from cf_overtake.params import DEFAULT_PARAMS
@@ -377,6 +377,33 @@ def test_low_battery_refuses_take_off_without_commanding_anything() -> None:
     with pytest.raises(LowBatteryError, match="3.10 V"):
         _fly(rig)
     assert rig.names() == ["close_link"]
+
+
+def test_drifting_estimate_on_the_ground_refuses_to_arm() -> None:
+    rig = Rig()
+    rig.drone.v[0] = 0.05  # the EKF drifts: no positioning system
+    rig.drone.advance = lambda dt: rig.drone.p.__iadd__(rig.drone.v * dt)  # type: ignore
+    with pytest.raises(EstimateError, match="positioning system"):
+        _fly(rig)
+    assert rig.names() == ["close_link"]
+
+
+def test_unknown_parameter_is_a_connection_error_with_advice() -> None:
+    rig = Rig()
+    rig.cf.param.set_value.side_effect = KeyError("stabilizer.controller")
+    with pytest.raises(LinkConnectionError, match="firmware"):
+        rig.link().open()
+    rig.cf.close_link.assert_called()
+
+
+def test_stop_sequence_is_given_time_to_leave_before_the_link_closes() -> None:
+    rig = Rig()
+    times: dict[str, float] = {}
+    rig.cf.commander.send_notify_setpoint_stop.side_effect = lambda *a: times.setdefault(
+        "notify", rig.clock.t)
+    rig.cf.close_link.side_effect = lambda: times.setdefault("close", rig.clock.t)
+    _fly(rig)
+    assert times["close"] - times["notify"] >= 0.1 - 1e-9
 
 
 def test_dry_run_never_commands_the_motors() -> None:

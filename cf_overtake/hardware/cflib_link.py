@@ -47,6 +47,8 @@ logger = logging.getLogger(__name__)
 DEFAULT_URI = "radio://0/80/2M/E7E7E7E7E7"
 ESTIMATOR_EKF = 2
 CONTROLLER_PID = 1
+STOP_FLUSH_S = 0.1
+"""Wait after the stop sequence before the link may close (s)."""
 SIM_HINT = "To fly in simulation instead: python scripts/fly.py --sim --policy mpc"
 
 _drivers_ready = False
@@ -224,12 +226,18 @@ class CflibLink(Link):
     def _configure(self) -> None:
         cf = self._cf
         assert cf is not None
-        cf.param.set_value("stabilizer.estimator", str(ESTIMATOR_EKF))
-        cf.param.set_value("stabilizer.controller", str(CONTROLLER_PID))
-        # Reset the EKF so it starts from where the drone sits now.
-        cf.param.set_value("kalman.resetEstimation", "1")
-        time.sleep(0.1)
-        cf.param.set_value("kalman.resetEstimation", "0")
+        try:
+            cf.param.set_value("stabilizer.estimator", str(ESTIMATOR_EKF))
+            cf.param.set_value("stabilizer.controller", str(CONTROLLER_PID))
+            # Reset the EKF so it starts from where the drone sits now.
+            cf.param.set_value("kalman.resetEstimation", "1")
+            time.sleep(0.1)
+            cf.param.set_value("kalman.resetEstimation", "0")
+        except (KeyError, AttributeError, ValueError) as exc:
+            raise LinkConnectionError(
+                f"could not set the estimator / controller parameters: {exc}. "
+                "Is the firmware recent enough (2025+)?"
+            ) from exc
 
         state_config = make_state_log_config(self._state_period_ms)
         battery_config = _make_battery_log_config(self._battery_period_ms)
@@ -337,6 +345,9 @@ class CflibLink(Link):
             cf.commander.send_stop_setpoint()
         finally:
             cf.commander.send_notify_setpoint_stop()
+            # cflib does not flush its queue when the link closes: let the two packets
+            # leave first (as cflib's examples/motors/ramp.py does).
+            time.sleep(STOP_FLUSH_S)
 
     @property
     def link_lost(self) -> bool:

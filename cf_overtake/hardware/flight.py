@@ -33,7 +33,7 @@ from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.control import HoverController, level_hover
 from cf_overtake.hardware.conversions import ZERO_SETPOINT, AttitudeSetpoint, attitude_to_setpoint
-from cf_overtake.hardware.link import Link, LinkConnectionError, StateEstimate
+from cf_overtake.hardware.link import Link, LinkConnectionError, LinkError, StateEstimate
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
 from cf_overtake.hardware.supervisor import (
     SafetyAction,
@@ -46,7 +46,7 @@ from cf_overtake.hardware.telemetry import FlightLog, LiveView, TickRecord
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 from cf_overtake.policies.base import Policy
 
-__all__ = ["FlightConfig", "FlightResult", "Outcome", "Phase", "fly"]
+__all__ = ["FlightConfig", "FlightResult", "Outcome", "Phase", "EstimateError", "fly"]
 
 logger = logging.getLogger(__name__)
 
@@ -102,7 +102,9 @@ class FlightConfig:
     :param blind_descent_mps: descent speed of a landing without feedback (m/s).
     :param blind_brake_tilt_rad: tilt used to cancel the last known horizontal velocity (rad).
     :param arm_wait_s: wait after the arming request before unlocking (s), as cflib's examples.
-    :param first_estimate_timeout_s: give up if no estimate arrives within this (s).
+    :param first_estimate_timeout_s: give up if no settled estimate arrives within this (s).
+    :param settle_window_s: the estimate must stay still this long before arming (s).
+    :param estimate_settle_m: ... within this range on each axis (m).
     :param dry_run: never command the motors (see module doc).
     :param dry_run_s: how long a dry run runs the policy (s).
     """
@@ -127,7 +129,9 @@ class FlightConfig:
     blind_descent_mps: float = 0.3
     blind_brake_tilt_rad: float = math.radians(6.0)
     arm_wait_s: float = 1.0
-    first_estimate_timeout_s: float = 3.0
+    first_estimate_timeout_s: float = 5.0
+    settle_window_s: float = 0.5
+    estimate_settle_m: float = 0.01
     dry_run: bool = False
     dry_run_s: float = 5.0
 
@@ -169,6 +173,10 @@ def _smoothstep(tau: float, duration: float) -> tuple[float, float, float]:
     """Progress s = 3x^2 - 2x^3 of x = tau / duration in [0, 1], ds/dtau, d2s/dtau2."""
     x = min(max(tau / duration, 0.0), 1.0)
     return 3 * x**2 - 2 * x**3, 6 * x * (1 - x) / duration, 6 * (1 - 2 * x) / duration**2
+
+
+class EstimateError(LinkError):
+    """The state estimate is not fit to fly on (it does not settle on the ground)."""
 
 
 class _AbortFlightError(Exception):
@@ -268,20 +276,42 @@ class _Flight:
 
     # ------------------------------------------------------------------ the flight
     def wait_first_estimate(self) -> StateEstimate:
-        """Wait for the first estimate and battery reading (raises if no estimate comes)."""
-        deadline = self.link.now() + self.config.first_estimate_timeout_s
+        """Wait for a settled estimate and a battery reading before anything flies.
+
+        Settled: over ``settle_window_s`` the estimated position moves less than
+        ``estimate_settle_m`` on each axis (the EKF converged on the positioning
+        system). Raises :class:`LinkConnectionError` if no estimate comes, or
+        :class:`EstimateError` if it does not settle.
+        """
+        cfg = self.config
+        start = self.link.now()
+        window: list[tuple[float, np.ndarray]] = []
+        settled, span = False, np.zeros(3)
         while True:
+            now = self.link.now()
             estimate = self.link.latest_estimate()
-            if estimate is not None and self.link.battery_voltage() is not None:
-                return estimate
-            if self.link.now() > deadline or self.link.link_lost:
-                if estimate is not None:
-                    return estimate  # the supervisor refuses the missing battery reading
-                raise LinkConnectionError(
-                    f"no state estimate within {self.config.first_estimate_timeout_s:.0f} s: "
-                    "is the stateEstimateZ log block running?"
-                )
-            self.link.sleep_until(self.link.now() + 0.01)
+            if estimate is not None:
+                window.append((now, estimate.state[:3].copy()))
+                window = [(t, p) for t, p in window if t >= now - cfg.settle_window_s]
+                span = np.ptp(np.array([p for _, p in window]), axis=0)
+                settled = (now - start >= cfg.settle_window_s
+                           and bool(np.all(span < cfg.estimate_settle_m)))
+                if settled and self.link.battery_voltage() is not None:
+                    return estimate
+            if now - start > cfg.first_estimate_timeout_s or self.link.link_lost:
+                if estimate is None:
+                    raise LinkConnectionError(
+                        f"no state estimate within {cfg.first_estimate_timeout_s:.0f} s: "
+                        "is the stateEstimateZ log block running?"
+                    )
+                if not settled:
+                    raise EstimateError(
+                        f"the position estimate moves by {span.max() * 100:.1f} cm while the "
+                        "drone stands still: is the positioning system (Lighthouse, Loco, "
+                        "Flow deck, motion capture) running?"
+                    )
+                return estimate  # the supervisor refuses the missing battery reading
+            self.link.sleep_until(now + 0.01)
 
     def run(self) -> FlightResult:
         try:
