@@ -123,6 +123,16 @@ def test_missing_policy_file_is_a_one_line_error(capsys) -> None:
     assert "unknown policy" in err and "Traceback" not in err
 
 
+def test_a_policy_that_fails_to_build_is_a_one_line_error(capsys) -> None:
+    def broken(*args, **kwargs):
+        raise ImportError("cannot import name 'X'")
+
+    with patch("cf_overtake.policies.load_policy", side_effect=broken, create=True):
+        assert app.main(FlyArgs(sim=True, fast=True, live=False)) == 2
+    err = capsys.readouterr().err
+    assert "could not load policy 'mpc': ImportError" in err and "Traceback" not in err
+
+
 @pytest.mark.parametrize("policy", ["mpc", "nn"])
 def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_path: Path) -> None:
     _require_load_policy(policy)

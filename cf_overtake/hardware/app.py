@@ -30,9 +30,13 @@ from cf_overtake.hardware.link import Link, LinkError
 from cf_overtake.hardware.telemetry import LiveView, plot_flight
 from cf_overtake.policies.base import Policy
 
-__all__ = ["FlyArgs", "run", "main", "parse_seeds", "parse_faults"]
+__all__ = ["FlyArgs", "PolicyLoadError", "run", "main", "parse_seeds", "parse_faults"]
 
 logger = logging.getLogger(__name__)
+
+
+class PolicyLoadError(RuntimeError):
+    """The policy could not be loaded or built; nothing was sent to the drone."""
 
 
 @dataclass(frozen=True)
@@ -131,7 +135,16 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
     env_config = config.env_config()
     if args.control is None:
         env_config.pop("control")  # let the policy keep its own
-    return load_policy(args.policy, env_config)
+    try:
+        return load_policy(args.policy, env_config)
+    except (ValueError, FileNotFoundError):
+        raise  # already a message for the user
+    except Exception as exc:
+        logger.debug("loading the policy failed", exc_info=True)
+        raise PolicyLoadError(
+            f"could not load policy {args.policy!r}: {type(exc).__name__}: {exc} "
+            "(nothing was sent to the drone)"
+        ) from exc
 
 
 def policy_control(policy: Policy, requested: str | None) -> str:
@@ -285,7 +298,7 @@ def main(args: FlyArgs) -> int:
     except LinkError as exc:
         print(f"fly.py: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, PolicyLoadError) as exc:
         print(f"fly.py: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
