@@ -121,3 +121,15 @@ def test_unknown_policy_and_prediction_names_are_clear_errors() -> None:
         load_policy("transformer", ENV)
     with pytest.raises(ValueError, match="constant_velocity"):
         load_policy("mpc", ENV, obstacle_prediction="oracle")
+
+
+@pytest.mark.parametrize("scenario", ["seed", "overtake"])
+def test_attitude_mode_is_flown_with_the_attitude_model(scenario: str) -> None:
+    """send_setpoint-like control: the plan's model is the attitude-controlled drone."""
+    cfg = {"scenario": scenario, "control": "attitude", "action_delay_steps": 1}
+    p = load_policy("mpc", cfg)
+    assert p.config.model == "attitude"
+    env = gym.make("CfOvertake-v0", **cfg)
+    info, min_sep, statuses = _fly(env, p, 350)
+    assert info["is_success"] and min_sep >= env.unwrapped.params.safety_radius_m
+    assert set(statuses) == {"ok"}

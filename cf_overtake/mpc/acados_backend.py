@@ -24,9 +24,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cf_overtake.dynamics import NU, NX, POS, rk4_step
+from cf_overtake.dynamics import POS
 from cf_overtake.mpc.acados_env import acados_install_dir, acados_template
-from cf_overtake.mpc.problem import SOFT_STATE_IDX, ProblemData
+from cf_overtake.mpc.problem import ProblemData
 from cf_overtake.mpc.solution import BackendSolution
 
 __all__ = ["AcadosRtiBackend", "cache_root"]
@@ -46,7 +46,13 @@ its constraint is placed where it is satisfied and inactive (distance^2 = 1 m^2)
 N_PARAMS = 6
 """Per-stage parameters: obstacle position (3), acceleration disturbance (3)."""
 
-_SOURCES = ("dynamics.py", "quaternion.py", "mpc/acados_backend.py", "mpc/problem.py")
+_SOURCES = (
+    "dynamics.py",
+    "quaternion.py",
+    "mpc/acados_backend.py",
+    "mpc/problem.py",
+    "mpc/attitude_model.py",
+)
 
 
 def cache_root() -> Path:
@@ -75,15 +81,15 @@ def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
 
     # ---- model: x = zeta, u = scaled rotor-speed deviation,
     #      p = (obstacle position (m), acceleration disturbance (world, m/s^2))
-    x = ca.SX.sym("zeta", NX)
+    NX, NU = problem.nx, problem.nu
+    x = ca.SX.sym("x", NX)
     du = ca.SX.sym("du", NU)
     p = ca.SX.sym("p", N_PARAMS)
     obstacle, disturbance = p[:3], p[3:]
-    F = rk4_step(problem.params, cfg.dt_s, with_disturbance=True)
     model = at.AcadosModel()
-    model.name = "cf_overtake"
+    model.name = f"cf_overtake_{problem.model.value}"
     model.x, model.u, model.p = x, du, p
-    model.disc_dyn_expr = F(x, problem.hover_rpm + problem.scale_rpm * du, disturbance)
+    model.disc_dyn_expr = problem.dynamics(x, du, disturbance)
     if cfg.obstacle_avoidance:
         dist2 = ca.sumsqr(x[POS] - obstacle)
         model.con_h_expr = dist2
@@ -97,9 +103,7 @@ def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     ocp.cost.cost_type_e = "LINEAR_LS"
     ocp.cost.Vx = np.vstack([np.eye(NX), np.zeros((NU, NX))])
     ocp.cost.Vu = np.vstack([np.zeros((NX, NU)), np.eye(NU)])
-    ocp.cost.W = np.block(
-        [[problem.Q, np.zeros((NX, NU))], [np.zeros((NU, NX)), problem.R]]
-    )
+    ocp.cost.W = np.block([[problem.Q, np.zeros((NX, NU))], [np.zeros((NU, NX)), problem.R]])
     ocp.cost.yref = np.zeros(ny)
     ocp.cost.Vx_e = np.eye(NX)
     ocp.cost.W_e = problem.Q_terminal
@@ -110,9 +114,9 @@ def _build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     con.x0 = np.zeros(NX)
     con.idxbu = np.arange(NU)
     con.lbu, con.ubu = problem.du_min, problem.du_max
-    idxbx = np.r_[np.arange(NX)[POS], SOFT_STATE_IDX]
+    idxbx = np.r_[np.arange(NX)[POS], problem.soft_idx]
     xmax = np.r_[np.full(3, problem.position_max), problem.soft_bound]
-    n_soft = len(SOFT_STATE_IDX)
+    n_soft = len(problem.soft_idx)
     for suffix in ("", "_e"):
         setattr(con, "idxbx" + suffix, idxbx)
         setattr(con, "lbx" + suffix, -xmax)
@@ -161,7 +165,7 @@ class _FastIO:
     write preallocated NumPy buffers through precomputed row addresses.
     """
 
-    def __init__(self, solver: Any, N: int) -> None:
+    def __init__(self, solver: Any, N: int, nx: int, nu: int) -> None:
         lib = solver.shared_lib
         self._cfg, self._dims = solver.nlp_config, solver.nlp_dims
         self._in, self._out, self._capsule = solver.nlp_in, solver.nlp_out, solver.capsule
@@ -177,12 +181,12 @@ class _FastIO:
         self._params.restype = c_int
         self.N = N
         # Buffers: initial guesses and parameters in, solution out, x0 for the bounds.
-        self.x_in = np.zeros((N + 1, NX))
-        self.u_in = np.zeros((N, NU))
+        self.x_in = np.zeros((N + 1, nx))
+        self.u_in = np.zeros((N, nu))
         self.p_in = np.zeros((N + 1, N_PARAMS))
-        self.x_out = np.zeros((N + 1, NX))
-        self.u_out = np.zeros((N, NU))
-        self.x0 = np.zeros(NX)
+        self.x_out = np.zeros((N + 1, nx))
+        self.u_out = np.zeros((N, nu))
+        self.x0 = np.zeros(nx)
         self._rows = {name: _row_addresses(getattr(self, name)) for name in
                       ("x_in", "u_in", "p_in", "x_out", "u_out")}  # fmt: skip
         self._x0_addr = c_void_p(self.x0.ctypes.data)
@@ -213,9 +217,7 @@ class _FastIO:
 
     def set_cost(self, stage: int, field: bytes, value: np.ndarray) -> None:
         """Cost data (e.g. b"yref") of a stage (value float64, contiguous)."""
-        self._cost_set(
-            self._cfg, self._dims, self._in, stage, field, c_void_p(value.ctypes.data)
-        )
+        self._cost_set(self._cfg, self._dims, self._in, stage, field, c_void_p(value.ctypes.data))
 
 
 def _row_addresses(buffer: np.ndarray) -> list[c_void_p]:
@@ -230,7 +232,7 @@ class AcadosRtiBackend:
     def __init__(self, problem: ProblemData) -> None:
         self.problem = problem
         self._solver = self._load_or_build(problem)
-        self._io = _FastIO(self._solver, problem.N)
+        self._io = _FastIO(self._solver, problem.N, problem.nx, problem.nu)
         # acados multiplies each stage cost by its time step (0.02 s) but not the terminal
         # cost; undo that so the OCP is exactly the one IPOPT solves (measured: with the
         # scaling the terminal cost weighed 50x more and the first controls saturated).
@@ -283,7 +285,7 @@ class AcadosRtiBackend:
         """yref of every stage; only when the target changed."""
         if self._yref_target is not None and np.array_equal(self._yref_target, x_trg):
             return
-        yref = np.ascontiguousarray(np.r_[x_trg, np.zeros(NU)])
+        yref = np.ascontiguousarray(np.r_[x_trg, np.zeros(self.problem.nu)])
         yref_e = np.ascontiguousarray(x_trg, dtype=float)
         for k in range(self.problem.N):
             self._io.set_cost(k, b"yref", yref)

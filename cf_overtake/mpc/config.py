@@ -35,7 +35,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MPCConfig", "SolverName", "REPORT_Q", "REPORT_R"]
+__all__ = ["MPCConfig", "SolverName", "ModelName", "REPORT_Q", "REPORT_R"]
 
 REPORT_Q: tuple[float, ...] = (
     120.0, 100.0, 100.0,
@@ -47,6 +47,24 @@ REPORT_Q: tuple[float, ...] = (
 
 REPORT_R: tuple[float, ...] = (0.8, 0.8, 0.8, 0.8)
 """Control weights of cost (1), as printed, read per control_scale_rpm^2."""
+
+
+class ModelName(StrEnum):
+    """Which model the OCP plans with."""
+
+    ROTOR = "rotor"
+    """The report's 13-state model; controls are the four rotor speeds."""
+    ATTITUDE = "attitude"
+    """The drone behind its onboard attitude controller (9 states; controls are roll,
+    pitch, yaw-rate setpoints and collective thrust): for ``send_setpoint`` flight."""
+
+
+ATTITUDE_Q: tuple[float, ...] = (120.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1e-3, 1e-3, 1.0)
+"""State weights of the attitude model (p, world v, roll, pitch, yaw): the report's
+position and velocity weights, its attitude weights (1e-3 on tilt, 1 on yaw)."""
+
+ATTITUDE_R: tuple[float, ...] = (10.0, 10.0, 1.0, 10.0)
+"""Weights on (roll sp rad, pitch sp rad, yaw-rate sp rad/s, (T - m g) / (m g))."""
 
 
 class SolverName(StrEnum):
@@ -86,6 +104,12 @@ class MPCConfig:
     :param slack_l1: L1 penalty on velocity / rate bound violations (per unit).
     :param slack_l2: L2 penalty on velocity / rate bound violations (per unit^2).
     :param solver: one of :class:`SolverName`.
+    :param model: one of :class:`ModelName`; ``attitude`` uses ``attitude_q_diag``,
+        ``attitude_r_diag`` and ``max_tilt_rad`` instead of q_diag / r_diag.
+    :param attitude_q_diag: state weights of the attitude model (9,).
+    :param attitude_r_diag: control weights of the attitude model (4,).
+    :param max_tilt_rad: bound on the roll and pitch setpoints (rad).
+    :param max_yaw_rate_radps: bound on the yaw-rate setpoint (rad/s).
     :param ipopt_max_iter: iteration cap for the IPOPT solvers (-).
     :param rti_warmup_iterations: RTI iterations on the first solve after a reset (-).
     :param max_plan_reuse: how many steps a shifted plan may stand in for failed solves (-).
@@ -105,9 +129,22 @@ class MPCConfig:
     ipopt_max_iter: int = 200
     rti_warmup_iterations: int = 10
     max_plan_reuse: int = 5
+    model: str = ModelName.ROTOR.value
+    attitude_q_diag: tuple[float, ...] = ATTITUDE_Q
+    attitude_r_diag: tuple[float, ...] = ATTITUDE_R
+    max_tilt_rad: float = math.radians(20.0)
+    max_yaw_rate_radps: float = math.radians(90.0)
 
     def __post_init__(self) -> None:
         SolverName.parse(self.solver)
+        try:
+            ModelName(self.model)
+        except ValueError:
+            raise ValueError(
+                f"unknown MPC model {self.model!r}; available: {[m.value for m in ModelName]}"
+            ) from None
+        if len(self.attitude_q_diag) != 9 or len(self.attitude_r_diag) != 4:
+            raise ValueError("attitude_q_diag needs 9 weights and attitude_r_diag 4")
         if not (isinstance(self.horizon, int) and self.horizon >= 1):
             raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -130,8 +167,8 @@ class MPCConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (TOML/JSON friendly)."""
         d = asdict(self)
-        d["q_diag"] = list(self.q_diag)
-        d["r_diag"] = list(self.r_diag)
+        for key in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag"):
+            d[key] = list(d[key])
         return d
 
     @classmethod
@@ -142,7 +179,7 @@ class MPCConfig:
         if unknown:
             raise ValueError(f"unknown MPC setting(s) {sorted(unknown)}; valid: {sorted(names)}")
         d = dict(d)
-        for key in ("q_diag", "r_diag"):
+        for key in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag"):
             if key in d:
                 d[key] = tuple(float(x) for x in d[key])
         return cls(**d)

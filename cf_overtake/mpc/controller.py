@@ -12,11 +12,11 @@ from typing import Protocol
 
 import numpy as np
 
-from cf_overtake.dynamics import NU, NX, POS
+from cf_overtake.dynamics import POS
 from cf_overtake.mpc.config import MPCConfig, SolverName
 from cf_overtake.mpc.problem import ProblemData
 from cf_overtake.mpc.solution import BackendSolution, MPCSolution, SolveStatus
-from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["MPC", "make_backend"]
 
@@ -71,10 +71,13 @@ class MPC:
     """
 
     def __init__(
-        self, config: MPCConfig | None = None, params: CrazyflieParams = DEFAULT_PARAMS
+        self,
+        config: MPCConfig | None = None,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+        firmware: FirmwareParams = DEFAULT_FIRMWARE,
     ) -> None:
         self.config = config or MPCConfig()
-        self.problem = ProblemData(self.config, params)
+        self.problem = ProblemData(self.config, params, firmware)
         self.backend: Backend = make_backend(self.problem)
         self._plan_x: np.ndarray | None = None
         self._plan_du: np.ndarray | None = None
@@ -112,14 +115,14 @@ class MPC:
         obstacle_m: np.ndarray | None = None,
         disturbance_mps2: np.ndarray | None = None,
     ) -> MPCSolution:
-        """Plan from ``state`` (13,) to hover at ``target_m`` (3,) (m).
+        """Plan from ``state`` (nx,: 13 rotor, 9 attitude) to hover at ``target_m`` (3,) (m).
 
         :param obstacle_m: the obstacle's position (3,) or its prediction at each stage
             (N+1, 3) (m); may be None when obstacle avoidance is off.
         :param disturbance_mps2: estimated constant world-frame acceleration disturbance
             (3,) (m/s^2), e.g. from a heavier drone; None = 0 (the report's model).
         """
-        x0 = _finite("state", state, (NX,))
+        x0 = _finite("state", state, (self.problem.nx,))
         target = _finite("target_m", target_m, (3,))
         obstacle = self.obstacle_stages(obstacle_m)
         disturbance = (
@@ -149,15 +152,16 @@ class MPC:
         if raw.success and np.all(np.isfinite(raw.states)) and np.all(np.isfinite(raw.du)):
             du = np.clip(raw.du, self.problem.du_min, self.problem.du_max)
             self._plan_x, self._plan_du, self._reuse = raw.states, du, 0
-            controls = self.problem.to_rpm(du)
+            controls = self.problem.to_physical(du)
             return MPCSolution(
-                u0_rpm=controls[0],
+                u0=controls[0],
                 states=raw.states,
-                controls_rpm=controls,
+                controls=controls,
                 solve_ms=1e3 * (time.perf_counter() - t0),
                 status=SolveStatus.OK,
                 iterations=raw.iterations,
                 message=raw.message,
+                model=self.problem.model.value,
             )
         return self._fallback(SolveStatus.FALLBACK_SHIFT, x0, t0, raw.message)
 
@@ -166,7 +170,7 @@ class MPC:
         """Shifted previous plan, or hover at x0 when there is none."""
         N = self.horizon
         if self._plan_x is None or self._plan_du is None:
-            return np.tile(x0, (N + 1, 1)), np.zeros((N, NU))
+            return np.tile(x0, (N + 1, 1)), np.zeros((N, self.problem.nu))
         x_guess = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
         du_guess = np.vstack([self._plan_du[1:], self._plan_du[-1:]])
         x_guess[0] = x0
@@ -194,15 +198,16 @@ class MPC:
                 status = SolveStatus.FALLBACK_HOVER
                 message = f"{message}; no usable previous plan, hover"
             self._plan_x = self._plan_du = None
-            du = np.zeros((N, NU))
+            du = np.zeros((N, self.problem.nu))
             states = np.tile(x0, (N + 1, 1))
-        controls = self.problem.to_rpm(du)
+        controls = self.problem.to_physical(du)
         return MPCSolution(
-            u0_rpm=controls[0],
+            u0=controls[0],
             states=states,
-            controls_rpm=controls,
+            controls=controls,
             solve_ms=1e3 * (time.perf_counter() - t0),
             status=status,
             iterations=-1,
             message=message,
+            model=self.problem.model.value,
         )

@@ -12,8 +12,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cf_overtake.dynamics import NU, NX, POS, rk4_step
-from cf_overtake.mpc.problem import SOFT_STATE_IDX, ProblemData
+from cf_overtake.dynamics import POS
+from cf_overtake.mpc.problem import ProblemData
 from cf_overtake.mpc.solution import BackendSolution
 
 __all__ = ["IpoptBackend"]
@@ -36,19 +36,19 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
 
     :param expand: expand the MX graph to SX (faster evaluations, slower to build).
     """
-    N = problem.N
-    F = rk4_step(problem.params, problem.config.dt_s, with_disturbance=True)
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    F = problem.dynamics
     opti = ca.Opti()
 
-    # ---- decision variables: states zeta_0..N, scaled controls du_0..N-1, slacks s_1..N
-    X = opti.variable(NX, N + 1)
-    DU = opti.variable(NU, N)
-    S = opti.variable(len(SOFT_STATE_IDX), N)
+    # ---- decision variables: states x_0..N, scaled controls du_0..N-1, slacks s_1..N
+    X = opti.variable(nx, N + 1)
+    DU = opti.variable(nu, N)
+    S = opti.variable(len(problem.soft_idx), N)
 
     # ---- parameters: current state, target state, obstacle position at each stage,
     #      estimated acceleration disturbance (world, m/s^2)
-    x0 = opti.parameter(NX)
-    x_trg = opti.parameter(NX)
+    x0 = opti.parameter(nx)
+    x_trg = opti.parameter(nx)
     obstacle = opti.parameter(3, N + 1)
     disturbance = opti.parameter(3)
 
@@ -66,8 +66,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
 
     # ---- dynamics: close the gaps (4)
     for k in range(N):
-        u_rpm = problem.hover_rpm + problem.scale_rpm * DU[:, k]
-        opti.subject_to(X[:, k + 1] == F(X[:, k], u_rpm, disturbance))
+        opti.subject_to(X[:, k + 1] == F(X[:, k], DU[:, k], disturbance))
 
     # ---- path constraints (5)-(7), stages 1..N (stage 0 is fixed by (3))
     r2 = problem.keepout_radius_m**2
@@ -77,11 +76,12 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
         if cfg.obstacle_avoidance:
             opti.subject_to(ca.sumsqr(p - obstacle[:, k]) >= r2)
         opti.subject_to(opti.bounded(-problem.position_max, p, problem.position_max))
-        xs = X[SOFT_STATE_IDX.tolist(), k]
+        xs = X[problem.soft_idx.tolist(), k]
         opti.subject_to(xs <= soft + S[:, k - 1])
         opti.subject_to(-xs <= soft + S[:, k - 1])
     opti.subject_to(ca.vec(S) >= 0)
-    opti.subject_to(opti.bounded(problem.du_min[0], ca.vec(DU), problem.du_max[0]))
+    for k in range(N):
+        opti.subject_to(opti.bounded(problem.du_min, DU[:, k], problem.du_max))
 
     # ---- boundary condition (3)
     opti.subject_to(X[:, 0] == x0)
@@ -134,8 +134,8 @@ class IpoptBackend:
         stats = opti.stats()
         return BackendSolution(
             success=bool(stats.get("success", False)),
-            states=np.asarray(sol.value(h.X)).T.reshape(-1, NX),
-            du=np.asarray(sol.value(h.DU)).T.reshape(-1, NU),
+            states=np.asarray(sol.value(h.X)).T.reshape(-1, self.problem.nx),
+            du=np.asarray(sol.value(h.DU)).T.reshape(-1, self.problem.nu),
             iterations=int(stats.get("iter_count", -1)),
             message=str(stats.get("return_status", "")),
         )

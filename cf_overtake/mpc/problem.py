@@ -1,35 +1,43 @@
-"""The OCP's numbers, shared by every solver back-end: weights, bounds, scalings.
+"""The OCP's numbers, shared by every solver back-end: model, weights, bounds, scalings.
 
 Each back-end (IPOPT via Opti, acados) builds the same problem from a
 :class:`ProblemData`, so they solve the same NLP and their closed-loop costs compare.
 
-    min   sum_{k<N} 1/2 (|zeta_k - zeta_trg|_Q^2 + |du_k|_R^2) + 1/2 |zeta_N - zeta_trg|_{Q_N}^2
+    min   sum_{k<N} 1/2 (|x_k - x_trg|_Q^2 + |du_k|_R^2) + 1/2 |x_N - x_trg|_{Q_N}^2
           + sum_k (slack_l1 * s_k + 1/2 slack_l2 * s_k^2)
-    s.t.  zeta_0 = zeta_bar                                             (3)
-          zeta_{k+1} = F(zeta_k, hover + scale * du_k)      k < N          (4)
-          |p_k - o_k|^2 >= r^2                                 1 <= k <= N  (5), hard
-          |p_k| <= p_max (hard); |v_k|, |omega_k| <= bound + s_k, s_k >= 0  (6)
-          0 <= hover + scale * du_k <= U_max                  k < N          (7)
+    s.t.  x_0 = x_bar                                                   (3)
+          x_{k+1} = F(x_k, u(du_k), d)                    k < N          (4)
+          |p_k - o_k|^2 >= r^2                             1 <= k <= N    (5), hard
+          |p_k| <= p_max (hard); |x_soft,k| <= bound + s_k, s_k >= 0       (6)
+          du_min <= du_k <= du_max                         k < N          (7)
 
-o_k is the obstacle's predicted position at stage k. Stage 0 carries no path
-constraint: its state is fixed by (3). The factor 1/2 is acados' convention; it does
-not change the minimiser.
+o_k is the obstacle's predicted position at stage k, d an estimated constant
+acceleration disturbance. Stage 0 carries no path constraint: its state is fixed by
+(3). The factor 1/2 is acados' convention; it does not change the minimiser.
+
+Two models (:class:`cf_overtake.mpc.config.ModelName`):
+
+- ``rotor``: the report's. x = zeta (13), du = (Omega - hover) / control_scale_rpm,
+  soft bounds on body velocity and rates.
+- ``attitude``: :mod:`cf_overtake.mpc.attitude_model`. x = (p, v world, roll, pitch,
+  yaw), du = (roll sp, pitch sp, yaw-rate sp, (T - m g) / (m g)), soft bounds on the
+  world velocity.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
+import casadi as ca
 import numpy as np
 
-from cf_overtake.dynamics import NU, NX, RATE, VEL, hover_state
-from cf_overtake.mpc.config import MPCConfig
-from cf_overtake.params import CrazyflieParams
+from cf_overtake.dynamics import NU, NX, RATE, VEL, hover_state, rk4_step
+from cf_overtake.mpc.attitude_model import ATT_NU, ATT_NX, ATT_VEL, attitude_rk4_step
+from cf_overtake.mpc.config import ModelName, MPCConfig
+from cf_overtake.params import DEFAULT_FIRMWARE, CrazyflieParams, FirmwareParams
 
-__all__ = ["ProblemData", "SOFT_STATE_IDX", "stage_cost"]
-
-SOFT_STATE_IDX = np.r_[np.arange(NX)[VEL], np.arange(NX)[RATE]]
-"""Indices of zeta with soft bounds: body velocity and body rates."""
+__all__ = ["ProblemData", "stage_cost"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,17 @@ class ProblemData:
 
     config: MPCConfig
     params: CrazyflieParams
+    firmware: FirmwareParams = field(default=DEFAULT_FIRMWARE)
+
+    @property
+    def model(self) -> ModelName:
+        """Which model the OCP plans with."""
+        return ModelName(self.config.model)
+
+    @property
+    def is_rotor(self) -> bool:
+        """True for the report's rotor-speed model."""
+        return self.model is ModelName.ROTOR
 
     @property
     def N(self) -> int:
@@ -45,24 +64,59 @@ class ProblemData:
         return self.config.horizon
 
     @property
+    def nx(self) -> int:
+        """State dimension (-)."""
+        return NX if self.is_rotor else ATT_NX
+
+    @property
+    def nu(self) -> int:
+        """Control dimension (-)."""
+        return NU if self.is_rotor else ATT_NU
+
+    @property
     def hover_rpm(self) -> float:
-        """Rotor speed around which the controls are expressed (RPM)."""
+        """Rotor speed around which the rotor model's controls are expressed (RPM)."""
         return self.params.hover_rpm
 
     @property
     def scale_rpm(self) -> float:
-        """One unit of the solver's control (RPM)."""
+        """One unit of the rotor model's scaled control (RPM)."""
         return self.config.control_scale_rpm
 
+    # ------------------------------------------------------------------ dynamics
+    @cached_property
+    def dynamics(self) -> ca.Function:
+        """``F(x, du, d) -> x_next`` in the solver's scaled controls."""
+        x = ca.SX.sym("x", self.nx)
+        du = ca.SX.sym("du", self.nu)
+        d = ca.SX.sym("d", 3)
+        if self.is_rotor:
+            F = rk4_step(self.params, self.config.dt_s, with_disturbance=True)
+            x_next = F(x, self.hover_rpm + self.scale_rpm * du, d)
+        else:
+            F = attitude_rk4_step(self.params, self.config.dt_s, self.firmware)
+            weight = self.params.weight_n
+            w = ca.vertcat(du[0], du[1], du[2], weight * (1 + du[3]))
+            x_next = F(x, w, d)
+        return ca.Function("F_scaled", [x, du, d], [x_next], ["x", "du", "d"], ["x_next"])
+
+    # ------------------------------------------------------------------ bounds
     @property
     def du_min(self) -> np.ndarray:
-        """Lower bound of the scaled control, from Omega >= 0 (4,)."""
-        return np.full(NU, -self.hover_rpm / self.scale_rpm)
+        """Lower bound of the scaled control (nu,)."""
+        if self.is_rotor:
+            return np.full(NU, -self.hover_rpm / self.scale_rpm)
+        c = self.config
+        return np.array([-c.max_tilt_rad, -c.max_tilt_rad, -c.max_yaw_rate_radps, -1.0])
 
     @property
     def du_max(self) -> np.ndarray:
-        """Upper bound of the scaled control, from Omega <= U_max (4,)."""
-        return np.full(NU, (self.params.rpm_max - self.hover_rpm) / self.scale_rpm)
+        """Upper bound of the scaled control (nu,)."""
+        if self.is_rotor:
+            return np.full(NU, (self.params.rpm_max - self.hover_rpm) / self.scale_rpm)
+        c = self.config
+        thrust = self.params.thrust_max_n / self.params.weight_n - 1.0
+        return np.array([c.max_tilt_rad, c.max_tilt_rad, c.max_yaw_rate_radps, thrust])
 
     @property
     def position_max(self) -> float:
@@ -70,49 +124,80 @@ class ProblemData:
         return self.params.position_bound_m
 
     @property
+    def soft_idx(self) -> np.ndarray:
+        """Indices of x with soft bounds: body v and rates (rotor), world v (attitude)."""
+        if self.is_rotor:
+            return np.r_[np.arange(NX)[VEL], np.arange(NX)[RATE]]
+        return np.arange(ATT_NX)[ATT_VEL]
+
+    @property
     def soft_bound(self) -> np.ndarray:
-        """Bounds on |v| (m/s) and |omega| (rad/s), the soft ones, in SOFT_STATE_IDX order (6,)."""
+        """Bounds of the soft states, in soft_idx order (m/s, rad/s)."""
         p = self.params
-        return np.r_[np.full(3, p.velocity_bound_mps), np.full(3, p.rate_bound_radps)]
+        if self.is_rotor:
+            return np.r_[np.full(3, p.velocity_bound_mps), np.full(3, p.rate_bound_radps)]
+        return np.full(3, p.velocity_bound_mps)
 
     @property
     def keepout_radius_m(self) -> float:
         """Radius of the obstacle constraint (5) (m)."""
         return self.params.safety_radius_m + self.config.safety_margin_m
 
+    # ------------------------------------------------------------------ cost
     @property
     def Q(self) -> np.ndarray:
-        """State weight (13, 13)."""
-        return np.diag(self.config.q_diag)
+        """State weight (nx, nx)."""
+        c = self.config
+        return np.diag(c.q_diag if self.is_rotor else c.attitude_q_diag)
 
     @property
     def R(self) -> np.ndarray:
-        """Weight on the scaled control (4, 4)."""
-        return np.diag(self.config.r_diag)
+        """Weight on the scaled control (nu, nu)."""
+        c = self.config
+        return np.diag(c.r_diag if self.is_rotor else c.attitude_r_diag)
 
     @property
     def Q_terminal(self) -> np.ndarray:
-        """Terminal state weight Q_N (13, 13)."""
+        """Terminal state weight Q_N (nx, nx)."""
         return self.config.terminal_weight * self.Q
 
-    def to_rpm(self, du: np.ndarray) -> np.ndarray:
-        """Scaled control deviation -> rotor speeds (RPM)."""
-        return self.hover_rpm + self.scale_rpm * np.asarray(du)
+    # ------------------------------------------------------------------ conversions
+    def to_physical(self, du: np.ndarray) -> np.ndarray:
+        """Scaled controls -> rotor speeds (RPM), or (roll rad, pitch rad, yaw rate
+        rad/s, thrust N) for the attitude model."""
+        du = np.asarray(du, dtype=float)
+        if self.is_rotor:
+            return self.hover_rpm + self.scale_rpm * du
+        out = du.copy()
+        out[..., 3] = self.params.weight_n * (1.0 + du[..., 3])
+        return out
 
-    def to_du(self, u_rpm: np.ndarray) -> np.ndarray:
-        """Rotor speeds (RPM) -> scaled control deviation."""
-        return (np.asarray(u_rpm) - self.hover_rpm) / self.scale_rpm
+    def to_du(self, u: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`to_physical`."""
+        u = np.asarray(u, dtype=float)
+        if self.is_rotor:
+            return (u - self.hover_rpm) / self.scale_rpm
+        out = u.copy()
+        out[..., 3] = u[..., 3] / self.params.weight_n - 1.0
+        return out
+
+    # Rotor-model names kept for readability where only that model is meant.
+    def to_rpm(self, du: np.ndarray) -> np.ndarray:
+        """Scaled control deviation -> rotor speeds (RPM) (rotor model)."""
+        return self.to_physical(du)
 
     def target_state(self, target_m: np.ndarray) -> np.ndarray:
-        """zeta_trg: level and motionless at the target position (13,)."""
-        return hover_state(target_m)
+        """x_trg: level and motionless at the target position (nx,)."""
+        if self.is_rotor:
+            return hover_state(target_m)
+        return np.r_[np.asarray(target_m, dtype=float), np.zeros(6)]
 
 
 def stage_cost(
-    x: np.ndarray, u_rpm: np.ndarray, target_state: np.ndarray, problem: ProblemData
+    x: np.ndarray, u: np.ndarray, target_state: np.ndarray, problem: ProblemData
 ) -> float:
-    """The report's stage cost (1) L = |zeta - zeta_trg|_Q^2 + |u - u_hov|_R^2, R per
-    control_scale_rpm^2 (no factor 1/2): what closed-loop costs are summed from."""
+    """The report's stage cost (1) L = |x - x_trg|_Q^2 + |u - u_hov|_R^2 on scaled
+    controls (no factor 1/2): what closed-loop costs are summed from. ``u`` physical."""
     dx = np.asarray(x) - target_state
-    du = problem.to_du(u_rpm)
+    du = problem.to_du(u)
     return float(dx @ problem.Q @ dx + du @ problem.R @ du)

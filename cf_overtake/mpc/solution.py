@@ -39,22 +39,44 @@ class BackendSolution:
 class MPCSolution:
     """One MPC step.
 
-    :param u0_rpm: the control to apply now (RPM) (4,).
-    :param states: predicted states zeta_0..N (N+1, 13).
-    :param controls_rpm: predicted rotor speeds u_0..N-1 (N, 4) (RPM).
+    Controls are physical: rotor speeds (RPM) for the ``rotor`` model; roll and pitch
+    setpoints (rad), yaw-rate setpoint (rad/s) and collective thrust (N) for the
+    ``attitude`` model.
+
+    :param u0: the control to apply now (4,).
+    :param states: predicted states x_0..N (N+1, nx).
+    :param controls: predicted controls u_0..N-1 (N, 4).
     :param solve_ms: wall time of the solve, including parameter updates (ms).
     :param status: a :class:`SolveStatus`.
     :param iterations: solver iterations (SQP/IPOPT), -1 if not applicable.
     :param message: the solver's own word on the outcome.
+    :param model: ``"rotor"`` or ``"attitude"``.
     """
 
-    u0_rpm: np.ndarray
+    u0: np.ndarray
     states: np.ndarray
-    controls_rpm: np.ndarray
+    controls: np.ndarray
     solve_ms: float
     status: SolveStatus
     iterations: int
     message: str = ""
+    model: str = "rotor"
+
+    @property
+    def u0_rpm(self) -> np.ndarray:
+        """The first control as rotor speeds (RPM) (rotor model only)."""
+        self._require_rotor()
+        return self.u0
+
+    @property
+    def controls_rpm(self) -> np.ndarray:
+        """The planned rotor speeds (N, 4) (RPM) (rotor model only)."""
+        self._require_rotor()
+        return self.controls
+
+    def _require_rotor(self) -> None:
+        if self.model != "rotor":
+            raise AttributeError(f"a {self.model}-model plan has no rotor speeds; use u0/controls")
 
     @property
     def ok(self) -> bool:

@@ -28,11 +28,12 @@ from typing import Any
 import numpy as np
 
 from cf_overtake import quaternion as quat
-from cf_overtake.dynamics import QUAT, RATE, VEL, rk4_step
+from cf_overtake.dynamics import QUAT, VEL
 from cf_overtake.envs.actions import AttitudeCommand, ControlMode, attitude_to_action, rpm_to_action
 from cf_overtake.envs.observation import split_observation
 from cf_overtake.envs.scenarios import Scenario
-from cf_overtake.mpc.config import MPCConfig
+from cf_overtake.mpc.attitude_model import ATT_VEL, attitude_state_from_full
+from cf_overtake.mpc.config import ModelName, MPCConfig
 from cf_overtake.mpc.controller import MPC
 from cf_overtake.mpc.solution import MPCSolution
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
@@ -104,7 +105,12 @@ class MPCPolicy:
         if not 0.0 <= disturbance_gain <= 1.0:
             raise ValueError(f"disturbance_gain must lie in [0, 1], got {disturbance_gain!r}")
         self.env = env or EnvSpec()
-        self.config = (config or MPCConfig()).with_(dt_s=self.env.control_dt_s)
+        # The plan's model follows the env's control mode: rotor speeds are planned with
+        # the report's model, attitude setpoints with the attitude-controlled drone
+        # (taking a rotor-speed plan's next attitude as the setpoint left the bounds in
+        # every seed episode: the onboard PID lags the plan by ~0.15 s).
+        model = ModelName.ATTITUDE if self.env.control is ControlMode.ATTITUDE else ModelName.ROTOR
+        self.config = (config or MPCConfig()).with_(dt_s=self.env.control_dt_s, model=model.value)
         try:
             self.prediction = ObstaclePrediction(prediction)
         except ValueError:
@@ -116,7 +122,8 @@ class MPCPolicy:
         self.disturbance_gain = float(disturbance_gain)
         self.disturbance_limit_mps2 = float(disturbance_limit_mps2)
         self.mpc = MPC(self.config, self.env.params)
-        self._plant = rk4_step(self.env.params, self.env.control_dt_s, with_disturbance=True)
+        self._problem = self.mpc.problem
+        self._model_step = self._problem.dynamics  # F(x, du, d), the plan's own model
         self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
         # Rotor speeds sent, oldest first: [0] acted between the previous observation and
         # this one; [1:] act between this observation and the coming action.
@@ -132,7 +139,7 @@ class MPCPolicy:
     def reset(self) -> None:
         """New episode: cold solver, hover assumed for the actions in flight."""
         self.mpc.reset()
-        hover = np.full(4, self.env.params.hover_rpm)
+        hover = self._problem.to_physical(np.zeros(4))
         self._sent.clear()
         for _ in range(self._n_pending + 1):
             self._sent.append(hover)
@@ -160,31 +167,41 @@ class MPCPolicy:
                 f"shape {o.shape} with {int(np.sum(~np.isfinite(o)))} non-finite entries"
             )
         parts = split_observation(o)
-        measured = parts["ego_state"]
-        measured[QUAT] = quat.normalize(measured[QUAT])
+        full = parts["ego_state"]
+        full[QUAT] = quat.normalize(full[QUAT])
+        measured = full if self._problem.is_rotor else attitude_state_from_full(full)
         self._update_disturbance(measured)
         state = self._predict_state(measured)
         obstacle = self._predict_obstacle(parts["obstacle_pos"], parts["obstacle_vel"])
         sol = self.mpc.solve(state, parts["target"], obstacle, self.disturbance_mps2)
         action = self._to_action(sol)
-        self._sent.append(sol.u0_rpm)
+        self._sent.append(sol.u0)
         self._steps += 1
         self._diag = PolicyDiagnostics(
             compute_ms=1e3 * (time.perf_counter() - t0),
             status=sol.status.value,
             plan_states=sol.states,
-            plan_controls=sol.controls_rpm,
+            plan_controls=sol.controls if self._problem.is_rotor else None,
             extra={
                 "solve_ms": sol.solve_ms,
                 "message": sol.message,
                 "disturbance_mps2": self.disturbance_mps2.copy(),
+                "model": self._problem.model.value,
+                "plan_controls_physical": sol.controls,
             },
         )
         return action
 
     # ------------------------------------------------------------------ internals
-    def _step_model(self, x: np.ndarray, u_rpm: np.ndarray) -> np.ndarray:
-        return np.asarray(self._plant(x, u_rpm, self.disturbance_mps2)).ravel()
+    def _step_model(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One step of the plan's model under the physical control u."""
+        du = self._problem.to_du(u)
+        return np.asarray(self._model_step(x, du, self.disturbance_mps2)).ravel()
+
+    def _world_velocity(self, x: np.ndarray) -> np.ndarray:
+        if self._problem.is_rotor:
+            return quat.rotate(quat.normalize(x[QUAT]), x[VEL])
+        return x[ATT_VEL]
 
     def _update_disturbance(self, measured: np.ndarray) -> None:
         """d <- d + gain * (world-velocity residual of the last step) / dt, bounded."""
@@ -192,9 +209,7 @@ class MPCPolicy:
         if prev is None or self.disturbance_gain == 0.0:
             return
         predicted = self._step_model(prev, self._sent[0])
-        residual = quat.rotate(measured[QUAT], measured[VEL]) - quat.rotate(
-            quat.normalize(predicted[QUAT]), predicted[VEL]
-        )
+        residual = self._world_velocity(measured) - self._world_velocity(predicted)
         d = self.disturbance_mps2 + self.disturbance_gain * residual / self.env.control_dt_s
         lim = self.disturbance_limit_mps2
         self.disturbance_mps2 = np.clip(d, -lim, lim)
@@ -206,7 +221,8 @@ class MPCPolicy:
         x = state
         for u in list(self._sent)[1:]:
             x = self._step_model(x, u)
-        x[QUAT] = quat.normalize(x[QUAT])
+        if self._problem.is_rotor:
+            x[QUAT] = quat.normalize(x[QUAT])
         return x
 
     def _lookahead_s(self) -> float:
@@ -230,15 +246,8 @@ class MPCPolicy:
     def _to_action(self, sol: MPCSolution) -> np.ndarray:
         """The first control in the env's action space."""
         params = self.env.params
-        if self.env.control is ControlMode.ROTOR_SPEEDS:
-            return np.clip(rpm_to_action(sol.u0_rpm, params), -1.0, 1.0)
-        # Attitude mode: the plan's next attitude, yaw rate and collective thrust.
-        nxt = sol.states[1] if sol.states.shape[0] > 1 else sol.states[0]
-        roll, pitch, _ = quat.to_euler(quat.normalize(nxt[QUAT]))
-        command = AttitudeCommand(
-            roll_rad=float(roll),
-            pitch_rad=float(pitch),
-            yaw_rate_radps=float(nxt[RATE][2]),
-            thrust_n=float(params.ct_n_per_rpm2 * np.sum(sol.u0_rpm**2)),
-        )
+        if self._problem.is_rotor:
+            return np.clip(rpm_to_action(sol.u0, params), -1.0, 1.0)
+        roll, pitch, yaw_rate, thrust = (float(v) for v in sol.u0)
+        command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
         return np.clip(attitude_to_action(command, params), -1.0, 1.0)
