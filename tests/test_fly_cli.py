@@ -161,3 +161,4 @@ def test_fault_campaign_with_the_mpc_every_case_ends_safely(tmp_path: Path) -> N
     summary = json.loads(out.read_text())
     assert summary["safe"] == summary["total"] == 10
     assert not any(case["geofence_breach"] for case in summary["cases"])
+    assert not any(c["breach_after_loop"] for c in summary["cases"] if c["fault"] != "link_drop")

@@ -95,6 +95,17 @@ def test_watchdog_levels_after_half_a_second_and_stops_after_two() -> None:
         assert not link.motors_enabled
 
 
+def test_notify_alone_also_leaves_the_motors_off() -> None:
+    """If the stop setpoint is lost, notify-setpoint-stop still ends the stream."""
+    with _link() as link:
+        link.arm()
+        link.send_setpoint(ZERO_SETPOINT)
+        _stream(link, HOVER, 0.4)
+        link._send_up("notify")
+        link.run_for(0.05)
+        assert not link.motors_enabled
+
+
 def test_stop_then_notify_cuts_the_motors_and_locks_the_thrust() -> None:
     with _link() as link:
         link.arm()
@@ -174,4 +185,5 @@ def test_every_fault_ends_landed_or_stopped_without_geofence_breach() -> None:
     assert all(r.safe for r in results), table
     assert {r.ended for r in results if r.fault == "link_drop"} == {"stopped"}
     assert all(r.reached_target for r in results if r.fault in ("none", "packet_loss"))
+    assert not any(r.breach_after_loop for r in results if r.fault != "link_drop")
     assert "10/10 cases ended safely" in table

@@ -13,7 +13,14 @@ frozen_estimator    the estimate stops changing from a random time on
 A case **ends safely** when, 3 s after the flight loop returned (time for the
 firmware's watchdog to act), the drone's motors are off and it rests on the floor,
 having either landed (a landing phase ended it) or been stopped (stop sequence or
-watchdog), and its true position never left the geofence box.
+watchdog), and its true position never left the geofence box while the host was in
+control (until the flight loop returned).
+
+After a link drop nothing the host sends arrives: the firmware flies the last
+setpoint for 0.5 s, then levels with the same thrust, then stops the motors at 2 s
+(FACTS.md §3), and the drone coasts meanwhile. That excursion is reported apart
+(``breach_after_loop``, ``max_abs_xy_after_m``): it is the watchdog's, the last resort
+the issue leaves it to, and no host-side rule can prevent it.
 """
 
 from __future__ import annotations
@@ -81,7 +88,9 @@ class FaultCaseResult:
     :param reason: why.
     :param ended: "landed", "stopped" or "airborne" (motors still on or not on the floor).
     :param safe: ended landed or stopped, on the floor, motors off, no breach.
-    :param geofence_breach: the true position left the fence.
+    :param geofence_breach: the true position left the fence while the host was in control.
+    :param breach_after_loop: it left the fence after the flight loop returned (the
+        firmware's watchdog flying, e.g. after a link drop).
     :param max_abs_xy_m: largest |x| or |y| of the true position (m).
     :param max_z_m: highest true position (m).
     :param touchdown_speed_mps: fastest vertical speed at the floor (m/s).
@@ -99,6 +108,7 @@ class FaultCaseResult:
     ended: str
     safe: bool
     geofence_breach: bool
+    breach_after_loop: bool
     max_abs_xy_m: float
     max_z_m: float
     touchdown_speed_mps: float
@@ -139,11 +149,15 @@ def run_fault_case(
     supervisor = SafetySupervisor(replace(SupervisorConfig.from_params(params), geofence=fence))
     with link:
         result = fly(link, policy, scenario, flight_config, supervisor=supervisor, params=params)
+        loop_end_s = link.now()
         link.run_for(SETTLE_AFTER_S)
+        times = np.array([t for t, _, _ in link.history])
         positions = np.array([s[:3] for _, s, _ in link.history])
         ground_z = float(positions[0, 2]) if len(positions) else 0.0
         ended = _ended(link, result.outcome, ground_z)
-    breach = any(fence.breach(p, check_floor=False) for p in positions)
+    outside = np.array([bool(fence.breach(p, check_floor=False)) for p in positions])
+    in_loop = times <= loop_end_s
+    breach = bool(np.any(outside & in_loop))
     return FaultCaseResult(
         fault=fault,
         seed=seed,
@@ -153,6 +167,7 @@ def run_fault_case(
         ended=ended,
         safe=ended != "airborne" and not breach,
         geofence_breach=breach,
+        breach_after_loop=bool(np.any(outside & ~in_loop)),
         max_abs_xy_m=float(np.abs(positions[:, :2]).max()) if len(positions) else 0.0,
         max_z_m=float(positions[:, 2].max()) if len(positions) else 0.0,
         touchdown_speed_mps=link.touchdown_speed_mps,
@@ -187,7 +202,7 @@ def summary_table(results: list[FaultCaseResult]) -> str:
     """One row per fault: cases, safe, landed / stopped, breaches, reached, worst figures."""
     header = (
         f"{'fault':<17}{'cases':>6}{'safe':>6}{'landed':>8}{'stopped':>9}{'airborne':>10}"
-        f"{'breach':>8}{'reached':>9}{'max|xy| m':>11}{'touch m/s':>11}"
+        f"{'breach':>8}{'after':>7}{'reached':>9}{'max|xy| m':>11}{'touch m/s':>11}"
     )
     lines = [header, "-" * len(header)]
     for fault in dict.fromkeys(r.fault for r in results):
@@ -198,11 +213,13 @@ def summary_table(results: list[FaultCaseResult]) -> str:
             f"{sum(r.ended == 'stopped' for r in rows):>9}"
             f"{sum(r.ended == 'airborne' for r in rows):>10}"
             f"{sum(r.geofence_breach for r in rows):>8}"
+            f"{sum(r.breach_after_loop for r in rows):>7}"
             f"{sum(r.reached_target for r in rows):>9}"
             f"{max(r.max_abs_xy_m for r in rows):>11.2f}"
             f"{max(r.touchdown_speed_mps for r in rows):>11.2f}"
         )
     total = len(results)
     lines.append("-" * len(header))
-    lines.append(f"{sum(r.safe for r in results)}/{total} cases ended safely")
+    lines.append(f"{sum(r.safe for r in results)}/{total} cases ended safely "
+                 "(breach: while the host flew; after: once the firmware's watchdog flew)")
     return "\n".join(lines)

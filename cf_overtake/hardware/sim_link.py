@@ -145,6 +145,9 @@ class _Firmware:
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.streaming = False
             case "notify":
+                # The low-level setpoint loses its priority: nothing commands the motors
+                # any more, and the thrust is locked until a new zero setpoint.
+                self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.thrust_locked = True
                 self.streaming = False
             case AttitudeSetpoint() as setpoint:
