@@ -10,6 +10,7 @@ lock so parallel workers build it only once.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import hashlib
 import io
@@ -42,6 +43,9 @@ _STAGE0_OFFSET_M = np.array([0.0, 0.0, 1.0])
 """Stage 0's obstacle parameter is the current position plus this: stage 0 is fixed by
 (3) and carries no keep-out constraint (this acados applies path constraints there), so
 its constraint is placed where it is satisfied and inactive (distance^2 = 1 m^2)."""
+
+_DVEC_BYTES = 32
+"""sizeof(struct blasfeo_dvec) on 64-bit Linux."""
 
 N_PARAMS = 6
 """Per-stage parameters: obstacle position (3), acceleration disturbance (3)."""
@@ -190,30 +194,89 @@ class _FastIO:
         self._rows = {name: _row_addresses(getattr(self, name)) for name in
                       ("x_in", "u_in", "p_in", "x_out", "u_out")}  # fmt: skip
         self._x0_addr = c_void_p(self.x0.ctypes.data)
+        self.nx, self.nu = nx, nu
+        self._views = self._map_iterate()
 
     def push(self) -> None:
         """Send x_in, u_in, p_in and x0 (as the stage-0 bounds) to the solver."""
         cfg, dims, out, N = self._cfg, self._dims, self._out, self.N
-        xr, ur, pr = self._rows["x_in"], self._rows["u_in"], self._rows["p_in"]
-        for k in range(N):
-            self._out_set(cfg, dims, out, k, b"x", xr[k])
-            self._out_set(cfg, dims, out, k, b"u", ur[k])
+        pr = self._rows["p_in"]
+        if self._views is not None:
+            for k, view in enumerate(self._views):
+                if k < N:
+                    view[: self.nu] = self.u_in[k]
+                    view[self.nu : self.nu + self.nx] = self.x_in[k]
+                else:
+                    view[: self.nx] = self.x_in[k]
+        else:
+            xr, ur = self._rows["x_in"], self._rows["u_in"]
+            for k in range(N):
+                self._out_set(cfg, dims, out, k, b"x", xr[k])
+                self._out_set(cfg, dims, out, k, b"u", ur[k])
+            self._out_set(cfg, dims, out, N, b"x", xr[N])
+        for k in range(N + 1):
             if self._params(self._capsule, k, pr[k], N_PARAMS) != 0:
                 raise RuntimeError(f"acados rejected the parameters of stage {k}")
-        self._out_set(cfg, dims, out, N, b"x", xr[N])
-        if self._params(self._capsule, N, pr[N], N_PARAMS) != 0:
-            raise RuntimeError(f"acados rejected the parameters of stage {N}")
         self._con_set(cfg, dims, self._in, 0, b"lbx", self._x0_addr)
         self._con_set(cfg, dims, self._in, 0, b"ubx", self._x0_addr)
 
     def pull(self) -> None:
         """Copy the solver's x and u into x_out, u_out."""
+        if self._views is not None:
+            N, nu, nx = self.N, self.nu, self.nx
+            for k, view in enumerate(self._views):
+                if k < N:
+                    self.u_out[k] = view[:nu]
+                    self.x_out[k] = view[nu : nu + nx]
+                else:
+                    self.x_out[k] = view[:nx]
+            return
         cfg, dims, out, N = self._cfg, self._dims, self._out, self.N
         xr, ur = self._rows["x_out"], self._rows["u_out"]
         for k in range(N):
             self._out_get(cfg, dims, out, k, b"x", xr[k])
             self._out_get(cfg, dims, out, k, b"u", ur[k])
         self._out_get(cfg, dims, out, N, b"x", xr[N])
+
+    def _map_iterate(self) -> list[np.ndarray] | None:
+        """NumPy views on the solver's per-stage [u; x; slacks] vectors, if the memory
+        layout is the one we expect (checked against ocp_nlp_out_get/set); else None.
+
+        ``ocp_nlp_out`` starts with ``struct blasfeo_dvec *ux``; a ``blasfeo_dvec`` is
+        ``{double *mem; double *pa; int m; int pm; int memsize;}`` (32 bytes). Writing
+        the initial guess through views saves ~100 ctypes calls (~0.2 ms) per solve.
+        """
+        try:
+            ux = ctypes.cast(self._out, ctypes.POINTER(ctypes.c_void_p))[0]
+            views = []
+            for k in range(self.N + 1):
+                dvec = ux + k * _DVEC_BYTES
+                pa = ctypes.cast(dvec + 8, ctypes.POINTER(ctypes.c_void_p))[0]
+                m = ctypes.cast(dvec + 16, ctypes.POINTER(ctypes.c_int))[0]
+                n = (self.nu if k < self.N else 0) + self.nx
+                if pa is None or m < n:
+                    return None
+                buf = (ctypes.c_double * m).from_address(pa)
+                views.append(np.frombuffer(buf, dtype=np.float64))
+            # Check: what the C API writes, the views read, and the reverse.
+            probe_x = np.arange(1.0, self.nx + 1.0)
+            probe_u = -np.arange(1.0, self.nu + 1.0)
+            cfg, dims, out = self._cfg, self._dims, self._out
+            for k in (0, self.N // 2, self.N):
+                self._out_set(cfg, dims, out, k, b"x", c_void_p(probe_x.ctypes.data))
+                nu = self.nu if k < self.N else 0
+                if not np.array_equal(views[k][nu : nu + self.nx], probe_x):
+                    return None
+                if k < self.N:
+                    self._out_set(cfg, dims, out, k, b"u", c_void_p(probe_u.ctypes.data))
+                    if not np.array_equal(views[k][: self.nu], probe_u):
+                        return None
+            back = np.zeros(self.nx)
+            views[1][self.nu : self.nu + self.nx] = probe_x[::-1]
+            self._out_get(cfg, dims, out, 1, b"x", c_void_p(back.ctypes.data))
+            return views if np.array_equal(back, probe_x[::-1]) else None
+        except (ValueError, TypeError, OSError):  # pragma: no cover - defensive
+            return None
 
     def set_cost(self, stage: int, field: bytes, value: np.ndarray) -> None:
         """Cost data (e.g. b"yref") of a stage (value float64, contiguous)."""
