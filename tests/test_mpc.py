@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -145,3 +147,20 @@ def test_config_round_trips_through_dict_and_rejects_unknown_keys() -> None:
     assert MPCConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="horizn"):
         MPCConfig.from_dict({"horizn": 3})
+
+
+def test_a_broken_solver_cache_gives_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A cache folder marked built but without the compiled library: say what to do."""
+    from cf_overtake.mpc import acados_backend
+    from cf_overtake.mpc.acados_env import AcadosUnavailableError
+    from cf_overtake.mpc.problem import ProblemData
+
+    monkeypatch.setenv("CF_OVERTAKE_CACHE", str(tmp_path))
+    problem = ProblemData(MPCConfig(horizon=3), P)
+    folder = tmp_path / "acados" / acados_backend._problem_key(problem)
+    folder.mkdir(parents=True)
+    (folder / "BUILT").write_text("fake\n")
+    with pytest.raises(AcadosUnavailableError, match="delete that folder"):
+        acados_backend.AcadosRtiBackend(problem)

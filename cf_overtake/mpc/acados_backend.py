@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from cf_overtake.dynamics import POS
-from cf_overtake.mpc.acados_env import acados_install_dir, acados_template
+from cf_overtake.mpc.acados_env import AcadosUnavailableError, acados_install_dir, acados_template
 from cf_overtake.mpc.problem import ProblemData
 from cf_overtake.mpc.solution import BackendSolution
 
@@ -326,14 +326,24 @@ class AcadosRtiBackend:
                     )
                 t0 = time.perf_counter()
                 ocp = _build_ocp(problem, folder)
-                with contextlib.redirect_stdout(io.StringIO()):
-                    solver = at.AcadosOcpSolver(
-                        ocp,
-                        json_file=str(json_file),
-                        generate=not built,
-                        build=not built,
-                        verbose=False,
-                    )
+                captured = io.StringIO()
+                try:
+                    with contextlib.redirect_stdout(captured):
+                        solver = at.AcadosOcpSolver(
+                            ocp,
+                            json_file=str(json_file),
+                            generate=not built,
+                            build=not built,
+                            verbose=False,
+                        )
+                except Exception as e:  # acados raises bare Exceptions and OSErrors
+                    done.unlink(missing_ok=True)
+                    raise AcadosUnavailableError(
+                        f"could not {'load' if built else 'generate and compile'} the acados "
+                        f"MPC solver in {folder} ({type(e).__name__}: {e}). It needs gcc and "
+                        "make on the PATH; delete that folder to rebuild, or use "
+                        "solver='ipopt' (slower, no compilation)."
+                    ) from e
                 if not built:
                     done.write_text(f"{time.perf_counter() - t0:.1f} s\n")
             finally:
