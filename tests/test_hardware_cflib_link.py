@@ -312,6 +312,23 @@ def test_flight_sequence_arm_unlock_stream_at_50_hz_land_stop_notify_close() -> 
     assert rig.drone.p[2] < CONFIG.motors_off_height_m  # motors off just above the ground
 
 
+def test_ticks_follow_the_estimates_so_the_policy_sees_fresh_states() -> None:
+    rig = Rig()
+    result = _fly(rig)
+    ages = result.log.arrays()["estimate_age_ms"]
+    assert np.median(ages) <= 2.0 + 1e-6  # the fake clock's resolution
+
+
+def test_fixed_clock_ticks_stream_at_50_hz_too() -> None:
+    rig = Rig()
+    config = FlightConfig(threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5,
+                          settle_tolerance_m=0.08, sync_to_estimates=False)
+    result = _fly(rig, config=config)
+    assert result.outcome == Outcome.LANDED
+    gaps = np.diff(rig.setpoint_times[1:])
+    assert np.median(gaps) == pytest.approx(0.02, abs=1e-6) and gaps.max() <= 0.02 + 1e-6
+
+
 def test_lost_unlock_is_sent_again_when_the_drone_does_not_lift_off() -> None:
     rig = Rig()
     rig.drop_setpoints = 1  # the one zero-thrust setpoint never arrives

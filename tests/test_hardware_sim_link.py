@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 from test_hardware_doubles import GoToPolicy
 
+from cf_overtake.dynamics import hover_state
+from cf_overtake.envs.actions import action_to_attitude
+from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
 from cf_overtake.envs.realism import ObservationNoise
 from cf_overtake.envs.scenarios import make_scenario
 from cf_overtake.hardware.conversions import (
@@ -62,6 +65,32 @@ def test_estimate_is_the_true_state_through_the_real_decoder() -> None:
         expected = decode_state_estimate(encode_state_estimate(truth))
         np.testing.assert_array_equal(estimate.state, expected)
         assert estimate.state[2] > 0.05  # it flew
+
+
+def test_flying_through_the_wire_conversions_is_the_env_attitude_mode() -> None:
+    """The same actions, through attitude_to_setpoint and the simulated firmware's
+    reading of the wire, give the env's attitude-mode trajectory: signs and units agree."""
+    env = CfOvertakeEnv(control="attitude")
+    obs, _ = env.reset(seed=0)
+    radio = RadioModel(uplink_latency_s=0.0, downlink_latency_s=0.0, jitter_s=0.0)
+    with _link(radio=radio, estimator_noise=ObservationNoise()) as link:
+        link.arm()
+        link.send_setpoint(ZERO_SETPOINT)
+        link.run_for(0.02)
+        link.place(hover_state(env.unwrapped.scenario.start_m))
+        t0 = link.now()
+        for k in range(60):
+            action = np.array([0.3 * math.sin(0.2 * k), 0.2 * math.cos(0.15 * k),
+                               0.2 * math.sin(0.1 * k), -0.05 + 0.05 * math.sin(0.3 * k)],
+                              dtype=np.float32)
+            cmd = action_to_attitude(action, DEFAULT_PARAMS)
+            link.send_setpoint(attitude_to_setpoint(
+                cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rate_radps, cmd.thrust_n))
+            link.sleep_until(t0 + 0.02 * (k + 1))
+            obs, *_ = env.step(action)
+        np.testing.assert_allclose(link.true_state()[:3], obs[:3], atol=1e-5)
+        np.testing.assert_allclose(link.true_state()[3:7], obs[6:10], atol=1e-5)
+        assert np.linalg.norm(obs[:3] - env.unwrapped.scenario.start_m) > 0.1  # it moved
 
 
 def test_thrust_stays_locked_until_one_zero_setpoint() -> None:

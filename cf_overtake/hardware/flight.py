@@ -80,7 +80,10 @@ class FlightConfig:
     """How to fly.
 
     :param control: the policy's control mode ("attitude" or "rotor_speeds").
-    :param control_dt_s: control period (s); 0.02 = 50 Hz.
+    :param control_dt_s: control period (s); 0.02 = 50 Hz, the state log's period.
+    :param sync_to_estimates: tick on each new estimate (else on a fixed clock).
+    :param min_tick_gap: never two ticks closer than this many periods (-).
+    :param max_tick_gap: tick after this many periods even without an estimate (-).
     :param compute_deadline_s: longest policy compute time (s); None = 0.8 period.
     :param threaded_policy: run the policy in a worker thread (real time); off for a
         simulated clock.
@@ -111,6 +114,9 @@ class FlightConfig:
 
     control: str = "attitude"
     control_dt_s: float = 0.02
+    sync_to_estimates: bool = True
+    min_tick_gap: float = 0.5
+    max_tick_gap: float = 1.25
     compute_deadline_s: float | None = None
     threaded_policy: bool = True
     takeoff_speed_mps: float = 0.3
@@ -236,6 +242,7 @@ class _Flight:
         self.land_origin = np.zeros(3)
         self.blind: dict[str, float] = {}
         self.last_state: np.ndarray | None = None
+        self.last_estimate_s = -math.inf
         self.interrupts = 0
         self.liftoff_attempts = 1
         self.armed = False
@@ -337,9 +344,14 @@ class _Flight:
 
     def loop(self) -> None:
         dt = self.config.control_dt_s
+        last_tick = self.link.now() - dt
         while True:
             try:
-                self.link.sleep_until(self.t0 + self.tick * dt)
+                self._wait_for_tick(last_tick)
+                now = self.link.now()
+                if now - last_tick > 1.5 * dt:
+                    self.result.slipped_ticks += 1
+                last_tick = now
                 self.step()
             except KeyboardInterrupt:
                 self.interrupts += 1
@@ -347,11 +359,22 @@ class _Flight:
                 if self.interrupts > 1 or self.phase in (Phase.LAND, Phase.BLIND_LAND):
                     raise
                 self.enter(Phase.LAND, self.now_rel(), "Ctrl-C: landing (Ctrl-C again stops)")
-            late = int((self.link.now() - self.t0) / dt) - self.tick
-            if late > 0:
-                self.result.slipped_ticks += late
-                self.tick += late
             self.tick += 1
+
+    def _wait_for_tick(self, last_tick_s: float) -> None:
+        """Until the next tick: a fixed clock, or the next estimate (``sync_to_estimates``).
+
+        Ticking on each new estimate keeps the state the policy sees as fresh as the
+        downlink allows (on a fixed clock it is 0..1 log period older); the tick still
+        comes after ``max_tick_gap`` periods without an estimate, so the setpoint stream
+        never stops, and not before ``min_tick_gap`` periods after the last one.
+        """
+        cfg, dt = self.config, self.config.control_dt_s
+        if not cfg.sync_to_estimates:
+            self.link.sleep_until(self.t0 + self.tick * dt)
+            return
+        self.link.sleep_until(last_tick_s + cfg.min_tick_gap * dt)
+        self.link.wait_for_estimate(self.last_estimate_s, last_tick_s + cfg.max_tick_gap * dt)
 
     def step(self) -> None:
         """One control tick: check safety, compute and send one setpoint, log."""
@@ -366,6 +389,7 @@ class _Flight:
         )
         if estimate is not None:
             self.last_state = estimate.state
+            self.last_estimate_s = estimate.received_s
         state = self.last_state
         assert state is not None
         record = self._record(t_rel, state, verdict)

@@ -114,6 +114,16 @@ class Link(ABC):
     def latest_estimate(self) -> StateEstimate | None:
         """The last state estimate received, or None before the first one."""
 
+    def wait_for_estimate(self, newer_than_s: float, until_s: float) -> None:
+        """Wait until an estimate received after ``newer_than_s`` is there, or until
+        ``until_s`` (link clock, s). Polls every millisecond; links may do better."""
+        while True:
+            estimate = self.latest_estimate()
+            now = self.now()
+            if (estimate is not None and estimate.received_s > newer_than_s) or now >= until_s:
+                return
+            self.sleep_until(min(now + 0.001, until_s))
+
     @abstractmethod
     def battery_voltage(self) -> float | None:
         """The last battery voltage received (V), or None before the first one."""

@@ -309,6 +309,17 @@ class SimLink(Link):
         v_body = quat.rotation_matrix(q).T @ self._data.qvel[0:3]
         return np.concatenate([self._data.qpos[0:3], q, v_body, self._data.qvel[3:6]])
 
+    def place(self, state: np.ndarray) -> None:
+        """Put the drone at a model state (13,): p, q, body v, body rates; the onboard
+        controller is reset to hold its yaw. For tests and flights starting in the air."""
+        x = np.asarray(state, dtype=float)
+        q = quat.normalize(x[3:7])
+        self._data.qpos[0:7] = (*x[0:3], *q)
+        self._data.qvel[0:3] = quat.rotation_matrix(q) @ x[7:10]
+        self._data.qvel[3:6] = x[10:13]
+        self._controller.reset(float(quat.to_euler(q)[2]))
+        mujoco.mj_forward(self._model, self._data)
+
     def _advance_to(self, t_s: float) -> None:
         dt = self.config.physics_dt_s
         while self._t + dt <= t_s + 1e-9:
@@ -372,6 +383,16 @@ class SimLink(Link):
         else:
             self._vbat = float(value)
         self._last_ack_s = max(self._last_ack_s, packet.deliver_s)
+
+    def wait_for_estimate(self, newer_than_s: float, until_s: float) -> None:
+        if self.config.realtime:
+            super().wait_for_estimate(newer_than_s, until_s)
+            return
+        dt = self.config.physics_dt_s
+        while not (self._estimate is not None and self._estimate.received_s > newer_than_s):
+            if self._t + dt > until_s + 1e-9:
+                return
+            self._physics_step(dt)
 
     def run_for(self, duration_s: float) -> None:
         """Keep simulating for duration_s (s) without the host (after the flight)."""
