@@ -16,7 +16,7 @@ from cf_overtake.hardware.control import (
     plan_attitude_command,
     predict_attitude_command,
 )
-from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
+from cf_overtake.hardware.policy_runner import ATTITUDE_PLAN_KEY, PolicyError, PolicyRunner
 from cf_overtake.hardware.telemetry import LiveView, TickRecord
 from cf_overtake.params import DEFAULT_FIRMWARE
 from cf_overtake.params import DEFAULT_PARAMS as P
@@ -127,6 +127,29 @@ def test_slow_policy_in_real_time_falls_back_on_the_previous_plan() -> None:
         assert late.target.thrust_n == pytest.approx(expected.thrust_n, rel=1e-9)
     finally:
         runner.close()
+
+
+def test_attitude_plan_overrun_sends_the_previous_plans_next_command() -> None:
+    class AttitudePlanner:
+        sleep_s = 0.0
+
+        def reset(self) -> None: ...
+        def act(self, obs):
+            time.sleep(self.sleep_s)
+            return attitude_to_action(AttitudeCommand(0.0, 0.0, 0.0, P.weight_n), P)
+
+        @property
+        def diagnostics(self) -> PolicyDiagnostics:
+            plan = np.array([[0.01 * k, -0.01 * k, 0.0, P.weight_n] for k in range(20)])
+            return PolicyDiagnostics(extra={ATTITUDE_PLAN_KEY: plan})
+
+    policy = AttitudePlanner()
+    runner = PolicyRunner(policy, "attitude", P, deadline_s=0.005, threaded=False)
+    runner.step(0, OBS, hover_state())
+    policy.sleep_s = 0.01
+    late = runner.step(2, OBS, hover_state())
+    assert late.overrun and late.status == "fallback_plan"
+    assert (late.target.roll_rad, late.target.pitch_rad) == pytest.approx((0.02, -0.02))
 
 
 def test_simulated_clock_judges_the_measured_compute_time() -> None:

@@ -16,10 +16,11 @@ chatter (the MPC keeps correcting the onboard PID's lag), a low-pass on them mad
 crash.
 
 **Compute overrun.** If ``act`` takes longer than the deadline, the tick sends the
-previous plan's next control instead (the plan's stage ``k - k_plan``, as above; only
-rotor speeds: through the model), or holds the last command if there is no plan left,
-and counts an overrun. In real time the policy runs in a worker
-thread and a late answer becomes the plan for the next ticks; with a simulated clock
+previous plan's next control instead (the plan's stage ``k - k_plan``: an attitude
+plan's command as is, a rotor plan as above, bare rotor speeds through the model), or
+holds the last command if there is no plan left, and counts an overrun. In real time
+the policy runs in a worker thread and a late answer becomes the plan for the next
+ticks; with a simulated clock
 (``threaded=False``) the call is waited for and judged by its measured wall time.
 """
 
@@ -42,7 +43,11 @@ from cf_overtake.hardware.control import plan_attitude_command, predict_attitude
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
 
-__all__ = ["PolicyRunner", "PolicyStep", "action_to_target"]
+__all__ = ["PolicyRunner", "PolicyStep", "action_to_target", "ATTITUDE_PLAN_KEY"]
+
+ATTITUDE_PLAN_KEY = "plan_controls_physical"
+"""``diagnostics.extra`` key of an attitude-mode plan's controls (N, 4): roll, pitch
+(rad), yaw rate (rad/s), thrust (N), as the MPC policy reports them."""
 
 
 def action_to_target(
@@ -93,6 +98,7 @@ class _Plan:
     action: np.ndarray
     states: np.ndarray | None
     controls_rpm: np.ndarray | None
+    attitude_controls: np.ndarray | None = None
 
 
 class PolicyError(RuntimeError):
@@ -153,7 +159,11 @@ class PolicyRunner:
     def _adopt(self, tick: int, action: np.ndarray, diag: PolicyDiagnostics) -> None:
         controls = None if diag.plan_controls is None else np.array(diag.plan_controls, float)
         states = None if diag.plan_states is None else np.array(diag.plan_states, float)
-        self._plan = _Plan(tick, action, states, controls)
+        attitude = None
+        physical = diag.extra.get(ATTITUDE_PLAN_KEY)
+        if self.control is ControlMode.ATTITUDE and physical is not None:
+            attitude = np.array(physical, dtype=float)  # (N, 4): roll, pitch, yaw rate, N
+        self._plan = _Plan(tick, action, states, controls, attitude)
 
     def _from_plan(self, offset: int) -> AttitudeCommand | None:
         plan = self._plan
@@ -221,6 +231,12 @@ class PolicyRunner:
 
     def _fallback(self, tick: int, state: np.ndarray, compute_ms: float) -> PolicyStep:
         plan = self._plan
+        if plan is not None and plan.attitude_controls is not None:
+            offset = tick - plan.tick
+            if 0 <= offset < len(plan.attitude_controls):
+                target = AttitudeCommand(*(float(v) for v in plan.attitude_controls[offset]))
+                self._last_target = target
+                return PolicyStep(target, None, compute_ms, True, "fallback_plan")
         from_plan = None if plan is None else self._from_plan(tick - plan.tick)
         if from_plan is not None:
             self._last_target = from_plan
