@@ -127,12 +127,25 @@ def test_wrong_shape_raises_value_error(rti_n20: MPC) -> None:
         rti_n20.solve(hover_state(), TARGET, np.zeros((5, 3)))
 
 
-def test_start_inside_keepout_gives_status_and_safe_control(rti_n20: MPC) -> None:
+def test_start_inside_keepout_gives_status_and_a_way_out(rti_n20: MPC) -> None:
     rti_n20.reset()
-    sol = rti_n20.solve(hover_state((0.5, 0.5, 0.45)), TARGET, np.array([0.5, 0.5, 0.5]))
+    obstacle = np.array([0.5, 0.5, 0.5])
+    start = hover_state((0.5, 0.45, 0.45))
+    gap = np.linalg.norm(start[POS] - obstacle)
+    sol = rti_n20.solve(start, TARGET, obstacle)
+    assert sol.status is SolveStatus.INSIDE_KEEPOUT
+    assert "keep-out" in sol.message
+    assert np.all(np.isfinite(sol.u0)) and np.all((sol.controls >= 0) & (sol.controls <= P.rpm_max))
+    planned_gaps = np.linalg.norm(sol.states[:, POS] - obstacle, axis=1)
+    assert planned_gaps.min() >= gap - 1e-3  # never closer than now
+    assert planned_gaps[-1] > gap + 0.01  # and on the way out
+
+
+def test_start_at_the_obstacle_centre_falls_back_to_hover(rti_n20: MPC) -> None:
+    rti_n20.reset()
+    sol = rti_n20.solve(hover_state((0.5, 0.5, 0.5)), TARGET, np.array([0.5, 0.5, 0.5]))
     assert sol.status is SolveStatus.INSIDE_KEEPOUT
     np.testing.assert_allclose(sol.u0_rpm, P.hover_rpm)
-    assert "keep-out" in sol.message
 
 
 def test_unknown_solver_lists_the_available_ones() -> None:

@@ -134,7 +134,12 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
 
     env_config = config.env_config()
     if args.control is None:
-        env_config.pop("control")  # let the policy keep its own
+        if _is_mpc(args.policy):
+            # The MPC plans with the attitude-controlled drone for send_setpoint flight
+            # (cf_overtake/mpc/attitude_model.py): its commands are the setpoints.
+            env_config = replace(config, control=str(ControlMode.ATTITUDE)).env_config()
+        else:
+            env_config.pop("control")  # let the policy keep its own
     try:
         return load_policy(args.policy, env_config)
     except (ValueError, FileNotFoundError):
@@ -145,6 +150,11 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
             f"could not load policy {args.policy!r}: {type(exc).__name__}: {exc} "
             "(nothing was sent to the drone)"
         ) from exc
+
+
+def _is_mpc(policy: str) -> bool:
+    """True for the MPC expert: ``mpc`` or an MPC settings file (.toml)."""
+    return policy == "mpc" or str(policy).endswith(".toml")
 
 
 def policy_control(policy: Policy, requested: str | None) -> str:

@@ -81,6 +81,12 @@ class FlightConfig:
 
     :param control: the policy's control mode ("attitude" or "rotor_speeds").
     :param control_dt_s: control period (s); 0.02 = 50 Hz, the state log's period.
+    :param policy_delay_steps: the round trip an attitude-mode policy compensates (the
+        report's tau_r + tau_c + tau_t), in control periods; 1 = 20 ms. Measured in the
+        simulated link (5 + 10 ms radio): without it the attitude-mode MPC came within
+        0.072 m of the obstacle in ``overtake``; with it, 0.146 m. Not given to
+        rotor-speed policies: what they would predict with (rotor speeds) is not what
+        the drone's PID applies.
     :param sync_to_estimates: tick on each new estimate (else on a fixed clock).
     :param min_tick_gap: never two ticks closer than this many periods (-).
     :param max_tick_gap: tick after this many periods even without an estimate (-).
@@ -114,6 +120,7 @@ class FlightConfig:
 
     control: str = "attitude"
     control_dt_s: float = 0.02
+    policy_delay_steps: int = 1
     sync_to_estimates: bool = True
     min_tick_gap: float = 0.5
     max_tick_gap: float = 1.25
@@ -143,7 +150,12 @@ class FlightConfig:
 
     def env_config(self) -> dict[str, Any]:
         """The env kwargs the policy is made for (for ``load_policy``)."""
-        return {"control": self.control, "control_dt_s": self.control_dt_s}
+        attitude = str(self.control) == str(ControlMode.ATTITUDE)
+        return {
+            "control": self.control,
+            "control_dt_s": self.control_dt_s,
+            "action_delay_steps": self.policy_delay_steps if attitude else 0,
+        }
 
 
 @dataclass

@@ -63,7 +63,7 @@ ATTITUDE_Q: tuple[float, ...] = (120.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1e-3, 1e-3,
 """State weights of the attitude model (p, world v, roll, pitch, yaw): the report's
 position and velocity weights, its attitude weights (1e-3 on tilt, 1 on yaw)."""
 
-ATTITUDE_R: tuple[float, ...] = (10.0, 10.0, 1.0, 10.0)
+ATTITUDE_R: tuple[float, ...] = (300.0, 300.0, 10.0, 300.0)
 """Weights on (roll sp rad, pitch sp rad, yaw-rate sp rad/s, (T - m g) / (m g))."""
 
 

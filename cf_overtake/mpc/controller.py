@@ -133,15 +133,12 @@ class MPC:
         x_trg = self.problem.target_state(target)
         t0 = time.perf_counter()
 
+        status, note = SolveStatus.OK, ""
         if self.config.obstacle_avoidance:
-            gap = float(np.linalg.norm(x0[POS] - obstacle[0]))
-            if gap < self.problem.params.safety_radius_m:
+            obstacle, status, note = self._clear_the_start(x0, obstacle)
+            if status is SolveStatus.INSIDE_KEEPOUT and not note:
                 return self._fallback(
-                    SolveStatus.INSIDE_KEEPOUT,
-                    x0,
-                    t0,
-                    f"start {gap:.3f} m from the obstacle, inside the "
-                    f"{self.problem.params.safety_radius_m:.3f} m keep-out sphere",
+                    status, x0, t0, "the drone is at the obstacle's centre: no way out to plan"
                 )
 
         x_guess, du_guess = self._initial_guess(x0)
@@ -158,14 +155,41 @@ class MPC:
                 states=raw.states,
                 controls=controls,
                 solve_ms=1e3 * (time.perf_counter() - t0),
-                status=SolveStatus.OK,
+                status=status,
                 iterations=raw.iterations,
-                message=raw.message,
+                message=f"{raw.message}{note}",
                 model=self.problem.model.value,
             )
-        return self._fallback(SolveStatus.FALLBACK_SHIFT, x0, t0, raw.message)
+        return self._fallback(SolveStatus.FALLBACK_SHIFT, x0, t0, raw.message + note)
 
     # ------------------------------------------------------------------ internals
+    def _clear_the_start(
+        self, x0: np.ndarray, obstacle: np.ndarray
+    ) -> tuple[np.ndarray, SolveStatus, str]:
+        """Keep the OCP feasible when the drone is already inside the keep-out radius.
+
+        The predicted obstacle is moved straight away from the drone until the drone
+        sits on the (margin-widened) keep-out sphere: the plan may then not come any
+        closer to the true obstacle, and leaves along the way out. Inside the true 3d
+        radius the status says so (``inside_keepout``); inside the margin only, it is a
+        normal solve. Falling back to hover instead would let the drone coast further in.
+        """
+        offset = obstacle[0] - x0[POS]
+        gap = float(np.linalg.norm(offset))
+        radius = self.problem.keepout_radius_m
+        if gap >= radius:
+            return obstacle, SolveStatus.OK, ""
+        if gap < 1e-6:
+            return obstacle, SolveStatus.INSIDE_KEEPOUT, ""
+        shifted = obstacle + (radius - gap + 1e-3) * offset / gap
+        true_radius = self.problem.params.safety_radius_m
+        if gap < true_radius:
+            return shifted, SolveStatus.INSIDE_KEEPOUT, (
+                f"; {gap:.3f} m from the obstacle, inside the {true_radius:.3f} m keep-out "
+                "sphere: planning the way out"
+            )
+        return shifted, SolveStatus.OK, ""
+
     def _initial_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shifted previous plan, or hover at x0 when there is none."""
         N = self.horizon

@@ -20,8 +20,8 @@ class SolveStatus(StrEnum):
     FALLBACK_HOVER = "fallback_hover"
     """The solve failed and no usable previous plan was left: hover rotor speeds."""
     INSIDE_KEEPOUT = "inside_keepout"
-    """The current position is inside the obstacle's keep-out sphere: no feasible
-    plan exists; a fallback control is returned."""
+    """The current position is inside the obstacle's 3d keep-out sphere: the plan is the
+    way out (no closer to the obstacle than now), or a fallback if there is none."""
 
 
 @dataclass(frozen=True)
