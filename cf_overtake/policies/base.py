@@ -17,9 +17,15 @@ class PolicyDiagnostics:
 
     :param compute_ms: wall time spent in ``act`` (ms).
     :param status: ``"ok"`` or a short word saying what went wrong (e.g. ``"fallback_shift"``).
-    :param plan_states: predicted state trajectory (N+1, 13), if the policy plans.
-    :param plan_controls: predicted rotor speeds (N, 4) in RPM, if the policy plans.
-    :param extra: anything else worth logging (iterations, filter interventions, ...).
+    :param plan_states: predicted state trajectory (N+1, nx), if the policy plans: the
+        13-state zeta for a rotor-speed plan, (p, v world, roll, pitch, yaw) for the MPC's
+        attitude model.
+    :param plan_controls: predicted rotor speeds (N, 4) in RPM, if the policy plans in
+        rotor speeds (None otherwise).
+    :param extra: anything else worth logging. The MPC adds ``solve_ms``, ``message``,
+        ``disturbance_mps2``, ``model`` and ``plan_controls_physical`` (N, 4): its plan's
+        controls in its model's units (RPM, or roll rad, pitch rad, yaw rate rad/s,
+        thrust N); the safety filter adds its intervention count.
     """
 
     compute_ms: float = float("nan")
