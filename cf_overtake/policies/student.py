@@ -1,0 +1,269 @@
+"""The distilled student as a :class:`~cf_overtake.policies.base.Policy`, with a NumPy
+forward pass for batch-1 inference.
+
+A torch forward of the SB3 policy costs ~50-100 us per call at batch 1 (dispatch
+overhead, measured here); the same network in a few preallocated NumPy calls costs
+~10 us. :class:`StudentNetwork` holds the actor's weights (the observation
+normalisation folded into the first layer) and gives the actions of
+``PPO.load(path).predict(obs, deterministic=True)`` (a test pins the equality).
+
+``load_student_policy`` is what ``load_policy("nn")`` and ``load_policy("x.zip")`` call.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cf_overtake.envs.actions import ControlMode
+from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.policies.base import Policy, PolicyDiagnostics
+
+__all__ = ["StudentNetwork", "StudentPolicy", "load_student_policy", "STUDENT_META_KEY"]
+
+STUDENT_META_KEY = "cf_overtake_student"
+"""Attribute of the saved PPO model holding the env the student was trained for (SB3
+saves the model's plain attributes in the zip, and ``PPO.load`` restores them)."""
+
+_POLICY_OPTIONS = ("safety_filter", "filter_options")
+_EXPERT_OPTIONS = ("obstacle_prediction", "compensate_delay", "disturbance_gain")
+
+
+@dataclass(frozen=True)
+class StudentNetwork:
+    """The actor: tanh MLP, linear head, clip to [-1, 1]; float32 NumPy.
+
+    :param weights: (out, in) matrices, first to last; the first one already includes
+        the observation normalisation (``W / std``).
+    :param biases: matching biases; the first one includes ``- W mean / std``.
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.weights) != len(self.biases) or len(self.weights) < 1:
+            raise ValueError("need one bias per weight matrix, and at least one layer")
+        ws = tuple(np.ascontiguousarray(w, dtype=np.float32) for w in self.weights)
+        bs = tuple(np.ascontiguousarray(b, dtype=np.float32).ravel() for b in self.biases)
+        n_in = OBS_SIZE
+        for i, (w, b) in enumerate(zip(ws, bs, strict=True)):
+            if w.ndim != 2 or w.shape[1] != n_in or b.shape != (w.shape[0],):
+                raise ValueError(
+                    f"layer {i}: weight {w.shape} / bias {b.shape} do not chain from {n_in} inputs"
+                )
+            n_in = w.shape[0]
+        if n_in != 4:
+            raise ValueError(f"the last layer must give 4 actions, gives {n_in}")
+        object.__setattr__(self, "weights", ws)
+        object.__setattr__(self, "biases", bs)
+        # Preallocated outputs of every layer: the batch-1 path allocates only its result.
+        object.__setattr__(self, "_buffers", tuple(np.empty(w.shape[0], np.float32) for w in ws))
+
+    @classmethod
+    def from_sb3(cls, policy: Any) -> StudentNetwork:
+        """The actor of an SB3 ``ActorCriticPolicy`` whose features extractor is
+        :class:`~cf_overtake.policies.student_network.ObservationNormalizer` and whose
+        hidden activations are tanh (what :mod:`cf_overtake.distill` builds)."""
+        import torch
+        from torch import nn
+
+        from cf_overtake.policies.student_network import ObservationNormalizer
+
+        extractor = policy.pi_features_extractor
+        if not isinstance(extractor, ObservationNormalizer):
+            raise ValueError(
+                f"the student's features extractor must be ObservationNormalizer, got "
+                f"{type(extractor).__name__}: train it with cf_overtake.distill"
+            )
+        linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
+        others = [m for m in policy.mlp_extractor.policy_net if not isinstance(m, nn.Linear)]
+        if not all(isinstance(m, nn.Tanh) for m in others):
+            raise ValueError("the student's hidden activations must be tanh")
+        linears.append(policy.action_net)
+        with torch.no_grad():
+            mean = extractor.mean.double().numpy()
+            inv_std = extractor.inv_std.double().numpy()
+            ws = [m.weight.double().numpy().copy() for m in linears]
+            bs = [m.bias.double().numpy().copy() for m in linears]
+        # (x - mean) * inv_std then W: fold into W' = W * inv_std, b' = b - W' mean.
+        ws[0] = ws[0] * inv_std[None, :]
+        bs[0] = bs[0] - ws[0] @ mean
+        return cls(tuple(ws), tuple(bs))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (float32, 4) of one observation (float32, 26); a new array every call.
+
+        Every step writes into a preallocated buffer (``out=``): at these sizes each
+        NumPy call costs ~0.5-2 us of overhead, so the count of calls is the cost
+        (``np.clip`` alone costs ~3 us; ``minimum`` + ``maximum`` ~1.4 us).
+        """
+        buffers = self._buffers  # type: ignore[attr-defined]
+        if len(buffers) == 3:  # two hidden layers, unrolled (the default student)
+            (w0, w1, w2), (b0, b1, b2), (h0, h1, out) = self.weights, self.biases, buffers
+            np.matmul(w0, obs, out=h0)
+            np.add(h0, b0, out=h0)
+            np.tanh(h0, out=h0)
+            np.matmul(w1, h0, out=h1)
+            np.add(h1, b1, out=h1)
+            np.tanh(h1, out=h1)
+            np.matmul(w2, h1, out=out)
+            np.add(out, b2, out=out)
+        else:
+            x, last = obs, len(buffers) - 1
+            for i, (w, b, out) in enumerate(zip(self.weights, self.biases, buffers, strict=True)):
+                np.matmul(w, x, out=out)
+                np.add(out, b, out=out)
+                if i < last:
+                    np.tanh(out, out=out)
+                x = out
+        action = np.minimum(out, 1.0)
+        return np.maximum(action, -1.0, out=action)
+
+    def batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (n, 4) of observations (n, 26) (float32)."""
+        x = np.asarray(obs, dtype=np.float32)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = x @ w.T + b
+            if i < last:
+                x = np.tanh(x)
+        return np.clip(x, -1.0, 1.0)
+
+    def save_npz(self, path: str | Path) -> None:
+        """Write the weights to an ``.npz`` file."""
+        arrays = {f"w{i}": w for i, w in enumerate(self.weights)}
+        arrays.update({f"b{i}": b for i, b in enumerate(self.biases)})
+        np.savez(path, **arrays)
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> StudentNetwork:
+        """The network written by :meth:`save_npz`."""
+        with np.load(path) as z:
+            n = sum(1 for k in z.files if k.startswith("w"))
+            return cls(tuple(z[f"w{i}"] for i in range(n)), tuple(z[f"b{i}"] for i in range(n)))
+
+    @property
+    def n_parameters(self) -> int:
+        """Number of weights and biases."""
+        return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True)))
+
+
+class StudentPolicy:
+    """The student behind the :class:`Policy` interface: stateless, microseconds per action.
+
+    :param network: the actor.
+    :param control: the control mode it was trained for (``policy.control`` tells
+        ``fly.py`` which mode to fly in).
+    :param meta: what it was trained for (env options, ...), for the record.
+    """
+
+    def __init__(
+        self,
+        network: StudentNetwork,
+        control: ControlMode | str = ControlMode.ROTOR_SPEEDS,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        self.network = network
+        self.control = ControlMode(control)
+        self.meta = dict(meta or {})
+        self._diag = PolicyDiagnostics(compute_ms=0.0)
+
+    def reset(self) -> None:
+        """Nothing to forget: the student has no memory beyond the observation."""
+
+    @property
+    def diagnostics(self) -> PolicyDiagnostics:
+        """Compute time of the last action (no plan)."""
+        return self._diag
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action (float32, 4) in [-1, 1] for one observation (26,).
+
+        :raises ValueError: wrong shape or non-finite entries.
+        """
+        t0 = time.perf_counter()
+        x = (
+            obs
+            if type(obs) is np.ndarray and obs.dtype == np.float32
+            else np.asarray(obs, dtype=np.float32)
+        )
+        if x.shape != (OBS_SIZE,) or not math.isfinite(float(x @ x)):
+            raise ValueError(
+                f"observation must be {OBS_SIZE} finite numbers (CfOvertake-v0 layout), "
+                f"got shape {x.shape}"
+            )
+        action = self.network(x)
+        self._diag = PolicyDiagnostics(compute_ms=1e3 * (time.perf_counter() - t0))
+        return action
+
+
+def load_student_sb3(path: str | Path) -> Any:
+    """The saved student as an SB3 PPO model (on the CPU)."""
+    from stable_baselines3 import PPO
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no student at {path}: run `python scripts/distill.py`")
+    return PPO.load(path, device="cpu")
+
+
+def load_student_policy(
+    path: str | Path, env_config: dict[str, Any] | None = None, **overrides: Any
+) -> Policy:
+    """The student saved at ``path`` (an SB3 zip from :mod:`cf_overtake.distill`).
+
+    :param env_config: keyword arguments of the env it will act in; its control mode
+        and control period must match the student's.
+    :param overrides: ``safety_filter=True`` wraps it in the MPC safety filter
+        (:mod:`cf_overtake.policies.safety_filter`), whose expert takes the MPC options
+        (``obstacle_prediction``, ...) and ``filter_options`` (a dict of
+        :class:`~cf_overtake.policies.safety_filter.SafetyFilter` arguments).
+    :raises ValueError: unknown option, or an env the student was not trained for.
+    """
+    unknown = set(overrides) - set(_POLICY_OPTIONS) - set(_EXPERT_OPTIONS)
+    if unknown:
+        raise ValueError(
+            f"unknown student option(s) {sorted(unknown)}; choose from "
+            f"{sorted(_POLICY_OPTIONS + _EXPERT_OPTIONS)}"
+        )
+    filtered = bool(overrides.get("safety_filter", False))
+    expert_options = {k: overrides[k] for k in _EXPERT_OPTIONS if k in overrides}
+    if expert_options and not filtered:
+        raise ValueError(
+            f"{sorted(expert_options)} configure the MPC; the student alone has no use for "
+            "them (add safety_filter=True / --filter to give them to its safety filter)"
+        )
+    import torch
+
+    torch.set_num_threads(1)  # FACTS.md §4
+    model = load_student_sb3(path)
+    meta = dict(getattr(model, STUDENT_META_KEY, None) or {})
+    trained_env = dict(meta.get("env_options", {}))
+    control = ControlMode(trained_env.get("control", ControlMode.ROTOR_SPEEDS))
+    cfg = dict(env_config or {})
+    if ControlMode(cfg.get("control", control)) is not control:
+        raise ValueError(
+            f"the student at {path} acts in control mode {control.value!r}; the env uses "
+            f"{cfg['control']!r}: evaluate it with --control {control.value} (or distil a "
+            "student for that mode)"
+        )
+    trained_dt = float(trained_env.get("control_dt_s", 0.02))
+    if not math.isclose(float(cfg.get("control_dt_s", trained_dt)), trained_dt):
+        raise ValueError(
+            f"the student at {path} was trained at a control period of {trained_dt} s, the env "
+            f"steps {cfg['control_dt_s']} s"
+        )
+    student = StudentPolicy(StudentNetwork.from_sb3(model.policy), control, meta)
+    if not filtered:
+        return student
+    from cf_overtake.policies.registry import load_policy
+    from cf_overtake.policies.safety_filter import SafetyFilter
+
+    expert = load_policy("mpc", {**cfg, "control": control.value}, **expert_options)
+    return SafetyFilter(student, expert, **dict(overrides.get("filter_options") or {}))

@@ -1,0 +1,102 @@
+"""The student's network as a stable-baselines3 ``ActorCriticPolicy`` (torch).
+
+The observation normalisation is a features extractor with a fixed mean and standard
+deviation, given as its keyword arguments: SB3 stores them in the zip's
+``policy_kwargs``, so ``PPO.load`` rebuilds the same network, PPO can fine-tune it, and
+nothing outside the zip (no ``VecNormalize`` pickle) is needed to act.
+
+Only :mod:`cf_overtake.distill` and the student loader import this module (it imports
+torch); the fast inference path (:mod:`cf_overtake.policies.student`) is NumPy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+__all__ = [
+    "ObservationNormalizer",
+    "student_policy_kwargs",
+    "mean_actions",
+    "normalizer_stats",
+]
+
+
+class ObservationNormalizer(BaseFeaturesExtractor):
+    """Features = (obs - mean) / std, with mean and std fixed at construction.
+
+    :param observation_space: a flat ``Box``.
+    :param mean: per-component mean of the training observations.
+    :param std: per-component standard deviation (floored, > 0).
+    """
+
+    def __init__(
+        self, observation_space: gym.spaces.Box, mean: Sequence[float], std: Sequence[float]
+    ) -> None:
+        size = int(np.prod(observation_space.shape))
+        super().__init__(observation_space, size)
+        m = torch.as_tensor(np.asarray(mean, dtype=np.float32).ravel())
+        s = torch.as_tensor(np.asarray(std, dtype=np.float32).ravel())
+        if m.shape != (size,) or s.shape != (size,):
+            raise ValueError(
+                f"mean and std must have {size} entries (the observation size), "
+                f"got {tuple(m.shape)} and {tuple(s.shape)}"
+            )
+        if not bool(torch.all(s > 0)):
+            raise ValueError("std must be > 0 in every component (floor it before)")
+        # Buffers: saved in the state dict, moved with the module, never trained.
+        self.register_buffer("mean", m)
+        self.register_buffer("inv_std", 1.0 / s)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """Normalised observations (batch, size)."""
+        return (observations.flatten(1) - self.mean) * self.inv_std
+
+
+def normalizer_stats(
+    observations: np.ndarray, std_floor: np.ndarray | float
+) -> tuple[list[float], list[float]]:
+    """Mean and floored standard deviation of observations (n, size), as lists."""
+    obs = np.asarray(observations, dtype=np.float64)
+    if obs.ndim != 2 or obs.shape[0] < 2:
+        raise ValueError(f"need at least 2 observations (n, size), got shape {obs.shape}")
+    mean = obs.mean(axis=0)
+    std = np.maximum(obs.std(axis=0), std_floor)
+    return mean.tolist(), std.tolist()
+
+
+def student_policy_kwargs(
+    mean: Sequence[float],
+    std: Sequence[float],
+    net_arch: Sequence[int] = (128, 128),
+    log_std_init: float = -3.0,
+) -> dict[str, Any]:
+    """``policy_kwargs`` of the student for ``PPO("MlpPolicy", env, policy_kwargs=...)``.
+
+    :param net_arch: hidden layer widths of the actor (the critic gets the same).
+    :param log_std_init: log of the Gaussian's std in action units (only PPO uses it;
+        -3 is std 0.05, i.e. ~550 RPM of exploration).
+    """
+    layers = [int(n) for n in net_arch]
+    return {
+        "net_arch": {"pi": layers, "vf": list(layers)},
+        "activation_fn": nn.Tanh,
+        "features_extractor_class": ObservationNormalizer,
+        "features_extractor_kwargs": {"mean": list(mean), "std": list(std)},
+        "log_std_init": float(log_std_init),
+    }
+
+
+def mean_actions(policy: ActorCriticPolicy, observations: torch.Tensor) -> torch.Tensor:
+    """The Gaussian's mean (batch, 4): the deterministic action before SB3's clip."""
+    features = policy.extract_features(observations, policy.pi_features_extractor)
+    if isinstance(features, tuple):  # separate actor / critic extractors
+        features = features[0]
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))

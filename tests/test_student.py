@@ -1,0 +1,126 @@
+"""The student's saved zip, its NumPy fast path and its loader."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import cf_overtake  # noqa: F401  (registers the env)
+from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.policies import Policy, load_policy
+from cf_overtake.policies.student import (
+    STUDENT_META_KEY,
+    StudentNetwork,
+    StudentPolicy,
+    load_student_policy,
+)
+
+torch.set_num_threads(1)  # FACTS.md §4
+
+
+def _observations(n: int = 64) -> np.ndarray:
+    """Observations of a short hover-ish episode plus random ones within the bounds."""
+    env = gym.make("CfOvertake-v0", scenario="overtake")
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    seen = [obs]
+    for _ in range(n // 2 - 1):
+        action = np.clip(env.unwrapped.hover_action + rng.normal(0, 0.02, 4), -1, 1)
+        obs, *_ = env.step(action.astype(np.float32))
+        seen.append(obs)
+    space = env.observation_space
+    rand = rng.uniform(0.2 * space.low, 0.2 * space.high, (n - len(seen), OBS_SIZE))
+    env.close()
+    return np.concatenate([np.asarray(seen), rand]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def saved_student(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An (untrained, perturbed) student saved the way cf_overtake.distill saves one."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cf_overtake.policies.student_network import normalizer_stats, student_policy_kwargs
+
+    obs = _observations()
+    mean, std = normalizer_stats(obs, 0.05)
+    env = DummyVecEnv([lambda: gym.make("CfOvertake-v0")])
+    torch.manual_seed(0)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", seed=0,
+                policy_kwargs=student_policy_kwargs(mean, std, (32, 32)))  # fmt: skip
+    with torch.no_grad():  # non-trivial outputs: spread the head's weights
+        model.policy.action_net.weight.mul_(100.0)
+        model.policy.action_net.bias.fill_(0.3)
+    setattr(model, STUDENT_META_KEY, {"env_options": {"action_delay_steps": 1}})
+    path = tmp_path_factory.mktemp("student") / "student.zip"
+    model.save(path)
+    return path
+
+
+def test_fast_path_gives_the_actions_of_ppo_load_predict(saved_student: Path) -> None:
+    from stable_baselines3 import PPO
+
+    model = PPO.load(saved_student, device="cpu")
+    obs = _observations()
+    expected, _ = model.predict(obs, deterministic=True)
+    network = StudentNetwork.from_sb3(model.policy)
+    one_by_one = np.array([network(o) for o in obs])
+    assert np.ptp(expected) > 0.1, "the test network should not be constant"
+    np.testing.assert_allclose(one_by_one, expected, atol=2e-5)
+    np.testing.assert_allclose(network.batch(obs), expected, atol=2e-5)
+    assert np.all(np.abs(one_by_one) <= 1.0)  # SB3's predict clips to the action space
+
+
+def test_load_policy_of_a_zip_is_a_student_policy_acting_in_the_box(saved_student: Path) -> None:
+    policy = load_policy(saved_student, {"action_delay_steps": 1})
+    assert isinstance(policy, StudentPolicy) and isinstance(policy, Policy)
+    action = policy.act(_observations(4)[0])
+    assert action.dtype == np.float32 and action.shape == (4,)
+    assert np.all(np.abs(action) <= 1.0)
+    assert policy.diagnostics.status == "ok" and policy.diagnostics.compute_ms > 0
+    assert policy.control == "rotor_speeds"  # fly.py reads the policy's control mode
+
+
+def test_batch_one_act_takes_microseconds(saved_student: Path) -> None:
+    """A loose bound (the machine is shared): the benchmark measures the real figure."""
+    policy = load_student_policy(saved_student)
+    obs = _observations(32)
+    for o in obs:
+        policy.act(o)
+    t0 = time.perf_counter()
+    for _ in range(50):
+        for o in obs:
+            policy.act(o)
+    per_call_us = 1e6 * (time.perf_counter() - t0) / (50 * len(obs))
+    assert per_call_us < 100.0
+
+
+def test_bad_observations_and_mismatched_envs_raise(saved_student: Path) -> None:
+    policy = load_student_policy(saved_student)
+    with pytest.raises(ValueError, match="26 finite"):
+        policy.act(np.zeros(25, np.float32))
+    bad = np.zeros(OBS_SIZE, np.float32)
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="26 finite"):
+        policy.act(bad)
+    with pytest.raises(ValueError, match="control mode"):
+        load_student_policy(saved_student, {"control": "attitude"})
+    with pytest.raises(ValueError, match="unknown student option"):
+        load_student_policy(saved_student, {}, horizon=3)
+    with pytest.raises(ValueError, match="safety_filter"):
+        load_student_policy(saved_student, {}, obstacle_prediction="privileged")
+
+
+def test_network_weights_round_trip_through_npz(saved_student: Path, tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+
+    network = StudentNetwork.from_sb3(PPO.load(saved_student, device="cpu").policy)
+    network.save_npz(tmp_path / "w.npz")
+    again = StudentNetwork.load_npz(tmp_path / "w.npz")
+    obs = _observations(8)
+    np.testing.assert_array_equal(again.batch(obs), network.batch(obs))
