@@ -1,0 +1,106 @@
+"""The safety filter steps in when the student's action would hit the other drone."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cf_overtake  # noqa: F401  (registers the env)
+from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.policies import load_policy
+from cf_overtake.policies.mpc_policy import MPCPolicy
+from cf_overtake.policies.safety_filter import SafetyFilter, record_applied_action
+from cf_overtake.policies.student import StudentNetwork, StudentPolicy
+
+ENV = {"scenario": "seed", "action_delay_steps": 1}
+# The other drone hovers 0.3 m above the start: full throttle flies straight into it.
+ABOVE = {"obstacle_start_m": (0.0, 0.0, 0.8), "target_m": (1.0, 1.0, 1.0)}
+
+
+def _constant_student(action: float) -> StudentPolicy:
+    """A 'student' that always sends the same normalised rotor speeds."""
+    weights = (np.zeros((4, OBS_SIZE), np.float32),)
+    return StudentPolicy(StudentNetwork(weights, (np.full(4, action, np.float32),)))
+
+
+@pytest.fixture(scope="module")
+def expert() -> MPCPolicy:
+    policy = load_policy("mpc", ENV)
+    assert isinstance(policy, MPCPolicy)
+    return policy
+
+
+def _fly(policy: object, steps: int) -> tuple[float, bool, list[str]]:
+    env = gym.make("CfOvertake-v0", **ENV)
+    obs, info = env.reset(seed=0, options=ABOVE)
+    policy.reset()
+    min_sep, statuses, collided = info["separation_m"], [], False
+    for _ in range(steps):
+        obs, _, terminated, _, info = env.step(policy.act(obs))
+        statuses.append(policy.diagnostics.status)
+        min_sep = min(min_sep, info["separation_m"])
+        collided = collided or info["collision"]
+        if terminated:
+            break
+    env.close()
+    return min_sep, collided, statuses
+
+
+def test_full_throttle_student_alone_collides() -> None:
+    _, collided, _ = _fly(_constant_student(1.0), 40)
+    assert collided
+
+
+def test_filter_intervenes_on_a_forced_unsafe_action_and_keeps_the_margin(
+    expert: MPCPolicy,
+) -> None:
+    filtered = SafetyFilter(_constant_student(1.0), expert)
+    min_sep, collided, statuses = _fly(filtered, 40)
+    assert not collided
+    assert min_sep >= expert.env.params.safety_radius_m
+    assert filtered.interventions > 0 and "filtered" in statuses
+    extra = filtered.diagnostics.extra
+    assert extra["interventions"] == filtered.interventions and extra["steps"] == len(statuses)
+    assert 0.0 < filtered.intervention_rate <= 1.0
+
+
+def test_filter_lets_a_safe_action_through(expert: MPCPolicy) -> None:
+    hover = float(2.0 * expert.env.params.hover_rpm / expert.env.params.rpm_max - 1.0)
+    filtered = SafetyFilter(_constant_student(hover), expert)
+    env = gym.make("CfOvertake-v0", **ENV)
+    obs, _ = env.reset(seed=0)  # the seed scenario: the other drone is 0.87 m away
+    filtered.reset()
+    for _ in range(5):
+        obs, *_ = env.step(filtered.act(obs))
+    assert filtered.interventions == 0
+    assert filtered.diagnostics.status == "ok"
+    assert filtered.diagnostics.extra["predicted_min_separation_m"] > 0.5
+
+
+def test_expert_is_told_which_rotor_speeds_were_sent(expert: MPCPolicy) -> None:
+    env = gym.make("CfOvertake-v0", **ENV)
+    obs, _ = env.reset(seed=0)
+    expert.reset()
+    expert.act(obs)
+    applied = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    record_applied_action(expert, applied)
+    rpm = (applied + 1.0) * 0.5 * expert.env.params.rpm_max
+    np.testing.assert_allclose(expert._sent[-1], rpm, rtol=1e-6)
+
+
+def test_load_policy_with_safety_filter_wraps_the_student(tmp_path) -> None:  # noqa: ANN001
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cf_overtake.policies.student_network import student_policy_kwargs
+
+    torch.set_num_threads(1)
+    env = DummyVecEnv([lambda: gym.make("CfOvertake-v0")])
+    kwargs = student_policy_kwargs([0.0] * OBS_SIZE, [1.0] * OBS_SIZE, (8,))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", policy_kwargs=kwargs)
+    model.save(tmp_path / "s.zip")
+    policy = load_policy(tmp_path / "s.zip", ENV, safety_filter=True)
+    assert isinstance(policy, SafetyFilter)
+    assert isinstance(policy.student, StudentPolicy)
