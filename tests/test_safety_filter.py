@@ -104,3 +104,29 @@ def test_load_policy_with_safety_filter_wraps_the_student(tmp_path) -> None:  # 
     policy = load_policy(tmp_path / "s.zip", ENV, safety_filter=True)
     assert isinstance(policy, SafetyFilter)
     assert isinstance(policy.student, StudentPolicy)
+
+
+def test_labelling_expert_recovers_from_a_run_of_failed_solves() -> None:
+    """States inside the keep-out sphere make the QPs fail; the next episode solves again
+    (without the solver memory reset, acados kept failing here: status 4, hover)."""
+    from cf_overtake.distill import DistillConfig, _make_expert
+    from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS
+
+    labeller = _make_expert(DistillConfig())
+    env = gym.make("CfOvertake-v0", scenario="overtake", **DEFAULT_ENV_OPTIONS)
+    rng = np.random.default_rng(1)
+    for trial in range(3):
+        obs, _ = env.reset(seed=trial)
+        labeller.reset()
+        labeller.act(obs)
+        bad = obs.copy()
+        direction = rng.normal(size=3)
+        bad[16:19] = direction / np.linalg.norm(direction) * rng.uniform(0.0, 0.2)
+        bad[19:22], bad[10:13] = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+        bad[13:16] = rng.normal(0, 1, 3)
+        for _ in range(8):
+            labeller.act(bad)
+        obs, _ = env.reset(seed=100 + trial)
+        labeller.reset()
+        labeller.act(obs)
+        assert labeller.diagnostics.status == "ok", f"stuck after trial {trial}"

@@ -17,43 +17,67 @@ import numpy as np
 
 from cf_overtake.policies.mpc_policy import EnvSpec, MPCPolicy
 
-__all__ = ["IteratedMPCPolicy", "iterated_expert"]
+__all__ = ["IteratedMPCPolicy", "iterated_expert", "reset_solver_memory"]
+
+
+def reset_solver_memory(policy: Any) -> bool:
+    """Clear the acados solver's internal memory (iterates, multipliers) of an MPC policy.
+
+    Measured: after a run of failed QPs (acados status 4, e.g. on states inside the
+    keep-out sphere) every later solve of the same solver fails too, through
+    ``MPCPolicy.reset()`` and across episodes (``AcadosRtiBackend.reset`` only re-arms
+    the warm-up count); ``AcadosOcpSolver.reset()`` recovers it. In a DAgger run one
+    rollout worker lost every label of 6 iterations that way.
+
+    :returns: whether there was an acados solver to reset.
+    """
+    solver = getattr(getattr(getattr(policy, "mpc", None), "backend", None), "_solver", None)
+    if solver is None or not hasattr(solver, "reset"):
+        return False
+    solver.reset()
+    return True
 
 
 class IteratedMPCPolicy(MPCPolicy):
     """:class:`MPCPolicy` whose acados RTI back-end runs ``config.rti_warmup_iterations``
     iterations on every solve, not only on the first after a reset (IPOPT back-ends
-    converge anyway and are unaffected)."""
+    converge anyway and are unaffected), and whose solver memory is cleared after a
+    failed solve and at every reset (see :func:`reset_solver_memory`)."""
+
+    def reset(self) -> None:
+        """New episode: the parent's reset, and a clean solver memory."""
+        super().reset()
+        if hasattr(self, "mpc"):  # MPCPolicy.__init__ calls reset() before it is done
+            reset_solver_memory(self)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The (converged) MPC action (float32, 4)."""
         backend = self.mpc.backend
         if hasattr(backend, "_first"):  # AcadosRtiBackend: warm-up count on every solve
             backend._first = True
-        return super().act(obs)
+        action = super().act(obs)
+        if self.diagnostics.status != "ok":
+            reset_solver_memory(self)  # the next solve starts from the shifted plan
+        return action
 
 
 def iterated_expert(
     expert: MPCPolicy, iterations: int, env: EnvSpec | None = None, **config_changes: Any
-) -> MPCPolicy:
+) -> IteratedMPCPolicy:
     """A copy of ``expert`` (same options) with ``iterations`` RTI iterations per step.
 
-    :param iterations: SQP iterations per solve (1 and no changes: the expert itself).
+    :param iterations: SQP iterations per solve.
     :param config_changes: :class:`~cf_overtake.mpc.config.MPCConfig` fields to change
         (e.g. ``safety_margin_m``).
     :raises ValueError: iterations < 1.
     """
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations!r}")
-    if iterations == 1 and not config_changes and env is None:
-        return expert
     kwargs: dict[str, Any] = {
         "prediction": expert.prediction,
         "compensate_delay": expert.compensate_delay,
         "disturbance_gain": expert.disturbance_gain,
         "disturbance_limit_mps2": expert.disturbance_limit_mps2,
     }
-    if iterations == 1:
-        return MPCPolicy(expert.config.with_(**config_changes), env or expert.env, **kwargs)
     config = expert.config.with_(rti_warmup_iterations=int(iterations), **config_changes)
     return IteratedMPCPolicy(config, env or expert.env, **kwargs)

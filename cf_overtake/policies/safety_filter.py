@@ -40,6 +40,7 @@ from cf_overtake.dynamics import QUAT, rk4_step
 from cf_overtake.envs.actions import ControlMode, rpm_to_action
 from cf_overtake.envs.observation import build_observation, split_observation
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
+from cf_overtake.policies.iterated_mpc import reset_solver_memory
 from cf_overtake.policies.mpc_policy import EnvSpec
 
 __all__ = ["SafetyFilter", "FilterRollout", "record_applied_action", "predict_positions"]
@@ -148,6 +149,7 @@ class SafetyFilter:
         """New episode: both policies reset, the counts zeroed, hover assumed in flight."""
         self.student.reset()
         self.expert.reset()
+        reset_solver_memory(self.expert)
         self._sent.clear()
         for _ in range(self._n_pending):
             self._sent.append(self._hover_action)
@@ -175,6 +177,8 @@ class SafetyFilter:
         t0 = time.perf_counter()
         expert_action = np.asarray(self.expert.act(obs), dtype=np.float32)
         expert_diag = self.expert.diagnostics
+        if expert_diag.status != "ok":
+            reset_solver_memory(self.expert)  # else one failure can stick (iterated_mpc)
         t1 = time.perf_counter()
         candidate = self.student.act(obs)
         min_sep, safe = self.check(obs, candidate)
