@@ -2,6 +2,7 @@
 """Benchmarks that print a table and write JSON.
 
 python scripts/benchmark.py mpc --json outputs/benchmark_mpc.json [--quick]
+python scripts/benchmark.py policy --json outputs/benchmark_policy.json [--student PATH]
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = sub.add_parser("env", help="CfOvertake-v0 steps per second (one process, vectorised)")
     env.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
     env.add_argument("--seconds", type=float, default=5.0, help="duration of each run (s)")
+    pol = sub.add_parser("policy", help="student vs acados-rti vs ipopt-seed, per action")
+    pol.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
+    pol.add_argument("--student", default="nn", help="nn (agents/student.zip) or a zip path")
+    pol.add_argument("--quick", action="store_true", help="a few calls of each (for tests)")
     args = parser.parse_args(argv)
 
     if args.what == "mpc":
@@ -42,6 +47,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         report = run_env_benchmark(duration_s=args.seconds, json_path=args.json)
         print(env_table(report))
+        if args.json:
+            print(f"wrote {args.json}")
+    elif args.what == "policy":
+        from cf_overtake.benchmark_policy import format_table as policy_table
+        from cf_overtake.benchmark_policy import run_policy_benchmark
+
+        sizes = {"scenarios": ("seed",), "student_calls": 500, "ipopt_seed_calls": 2,
+                 "mpc_max_calls": 20} if args.quick else {}  # fmt: skip
+        report = run_policy_benchmark(args.json, student=args.student, **sizes)
+        print(policy_table(report))
         if args.json:
             print(f"wrote {args.json}")
     return 0
