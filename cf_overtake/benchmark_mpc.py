@@ -9,6 +9,7 @@ medians from the same run.
 from __future__ import annotations
 
 import json
+import os
 import platform
 from pathlib import Path
 from typing import Any
@@ -56,7 +57,12 @@ def run_mpc_benchmark(
     """
     base = base_config or MPCConfig()
     out: dict[str, Any] = {
-        "machine": {"processor": platform.processor(), "python": platform.python_version()},
+        "machine": {
+            "processor": platform.processor(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "load_average_at_start": os.getloadavg(),
+        },
         "quick": quick,
         "cases": {},
         "speedup": {},
@@ -68,6 +74,7 @@ def run_mpc_benchmark(
         duration = 0.3 if quick else case.duration_s
         result = run_closed_loop(case, duration_s=duration, mpc=mpc)
         out["cases"].setdefault(case.name, {})[solver] = summarize(result)
+    out["machine"]["load_average_at_end"] = os.getloadavg()
     for name, by_solver in out["cases"].items():
         if BASELINE in by_solver and REALTIME in by_solver:
             out["speedup"][name] = (
