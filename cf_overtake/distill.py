@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from cf_overtake.dynamics import RATE
 from cf_overtake.envs.observation import (
     OBS_OBST_REL_POS,
     OBS_OBST_REL_VEL,
@@ -129,6 +130,10 @@ class DistillConfig:
     label_velocity_bound_mps: float | None = 0.22
     """Teacher: body velocity bound of the OCP (m/s); None: params' 0.25. Without the L1
     penalty the bound is exceeded a little: 0.22 flies at the expert's ~0.25 m/s."""
+    label_rate_weight: float | None = 1.0
+    """Teacher: Q weight of the body rates; None: the report's 1e-5. The expert brakes at
+    the target with up to ~0.45 rad/s; with 1.0 ~0.24 (+0.06 s to the target): a
+    student's small errors in that manoeuvre then stay small (it tumbled otherwise)."""
     seed_base: int = 1_000_000
     """Rollout seeds are seed_base + 10000 * iteration + episode (kept off eval_seed's)."""
     seed: int = 0
@@ -149,6 +154,13 @@ class DistillConfig:
     """Every n-th episode is held out of training to measure the action error."""
     log_std_init: float = -3.0
     """Log std of the policy's Gaussian (only PPO fine-tuning samples from it)."""
+    select_from_last: int = 3
+    """Model selection: the students after the last n iterations are flown on validation
+    seeds and the best is kept (1: the last one, no selection)."""
+    validation_episodes: int = 20
+    """Episodes per training scenario of each candidate in the model selection."""
+    validation_seed: int = 900_000
+    """First validation seed (off the training seeds and eval_seed's)."""
     eval_scenarios: tuple[str, ...] = ("seed", "overtake", "crossing", "random")
     """Scenarios of the final evaluation ("random" was not trained on: generalisation)."""
     eval_episodes: int = 50
@@ -183,11 +195,17 @@ class DistillConfig:
             raise ValueError("scenarios must name at least one env scenario")
         lo, hi = self.seed_base, self.seed_base + 10_000 * (self.iterations + 1000)
         n_eval = max(self.eval_episodes, self.eval_expert_episodes, self.eval_filter_episodes)
-        if self.eval_seed < hi and self.eval_seed + n_eval > lo:
-            raise ValueError(
-                f"eval seeds [{self.eval_seed}, {self.eval_seed + n_eval}) overlap the "
-                f"training seeds from {lo}: move eval_seed or seed_base"
-            )
+        ranges = {"eval": (self.eval_seed, self.eval_seed + n_eval),
+                  "validation": (self.validation_seed,
+                                 self.validation_seed + self.validation_episodes),
+                  "training": (lo, hi)}  # fmt: skip
+        for a, b in (("eval", "training"), ("validation", "training"), ("eval", "validation")):
+            (a0, a1), (b0, b1) = ranges[a], ranges[b]
+            if a0 < b1 and b0 < a1:
+                raise ValueError(
+                    f"{a} seeds [{a0}, {a1}) overlap the {b} seeds [{b0}, {b1}): move "
+                    "eval_seed, validation_seed or seed_base"
+                )
 
     def env_kwargs(self, scenario: str) -> dict[str, Any]:
         """Keyword arguments of an env of this run."""
@@ -209,7 +227,8 @@ class DistillConfig:
 
 DATA_FIELDS = ("scenarios", "env_options", "rollout_env_overrides", "max_episode_steps",
                "expert", "label_iterations", "label_safety_margin_m", "label_slack_l1",
-               "label_velocity_bound_mps", "seed_base", "net_arch", "log_std_init")  # fmt: skip
+               "label_velocity_bound_mps", "label_rate_weight", "seed_base", "net_arch",
+               "log_std_init")  # fmt: skip
 """Fields a resumed run must keep (they shaped the dataset or the saved network)."""
 
 
@@ -336,11 +355,15 @@ def _make_expert(config: DistillConfig) -> Any:
     expert = load_policy(config.expert, config.env_kwargs(config.scenarios[0]))
     if not isinstance(expert, MPCPolicy):
         raise ValueError(f"the expert must be an MPC policy (.toml), got {config.expert!r}")
-    changes: dict[str, float] = {}
+    changes: dict[str, Any] = {}
     if config.label_safety_margin_m is not None:
         changes["safety_margin_m"] = float(config.label_safety_margin_m)
     if config.label_slack_l1 is not None:
         changes["slack_l1"] = float(config.label_slack_l1)
+    if config.label_rate_weight is not None:
+        q = list(expert.config.q_diag)
+        q[RATE] = [float(config.label_rate_weight)] * 3
+        changes["q_diag"] = tuple(q)
     env = None
     if config.label_velocity_bound_mps is not None:
         params = replace(expert.env.params, velocity_bound_mps=config.label_velocity_bound_mps)
@@ -768,6 +791,7 @@ def distill(
             hist = train_student(model.policy, data, config, epochs, progress=progress,
                                  desc=f"DAgger {it} training")  # fmt: skip
             model.save(folder / "student_latest.zip")
+            model.save(folder / f"student_iter{it}.zip")  # a candidate of the selection
             data.save(folder, config)
             log.append({
                 "iteration": it, "beta": records[0].beta, "episodes": len(records),
@@ -805,6 +829,7 @@ def distill(
             "safety_margin_m": config.label_safety_margin_m,
             "slack_l1": config.label_slack_l1,
             "velocity_bound_mps": config.label_velocity_bound_mps,
+            "rate_weight": config.label_rate_weight,
             "note": "the expert's OCP with these changes labels the states (None: the "
                     "expert's value); see DistillConfig and cf_overtake.policies.iterated_mpc",
         },
@@ -821,7 +846,17 @@ def distill(
     card["training"]["holdout_action_rms_rpm"] = 11000.0 * math.sqrt(
         card["training"]["holdout_action_mse"])
     path = folder / STUDENT_NAME
-    model.save(path)
+    card["selection"] = _select(folder, config, progress)
+    shutil.copy2(folder / card["selection"]["chosen"], path)
+    if card["selection"]["chosen"] != f"student_iter{config.iterations - 1}.zip":
+        from stable_baselines3 import PPO
+
+        model = PPO.load(path, env=_training_env(config, len(config.scenarios)), device="cpu")
+        network = StudentNetwork.from_sb3(model.policy)
+        card["training"].update(_holdout_errors(
+            network, StudentNetwork.load_npz(untrained_path), data, config))
+        card["training"]["holdout_action_rms_rpm"] = 11000.0 * math.sqrt(
+            card["training"]["holdout_action_mse"])
     card["evaluation"] = _evaluate_all(str(path), config, progress)
     if config.finetune_steps > 0:
         card["finetune"] = _finetune_and_compare(model, config, folder, card, progress)
@@ -830,6 +865,39 @@ def distill(
     card["wall_time_s"] = time.perf_counter() - t_start
     _write_json(folder / CARD_NAME, card)
     return card
+
+
+def _select(folder: Path, config: DistillConfig, progress: bool) -> dict[str, Any]:
+    """Fly the last ``select_from_last`` students on validation seeds; name the best.
+
+    Score: mean success over the training scenarios, then fewer collisions and crashes,
+    then the later iteration. The validation seeds are disjoint from the training and
+    the evaluation seeds, so the evaluation stays on unseen seeds.
+    """
+    from cf_overtake.evaluate import EvalConfig, evaluate
+
+    last = config.iterations - 1
+    names = [f"student_iter{it}.zip" for it in range(max(0, last - config.select_from_last + 1),
+                                                     last + 1)]  # fmt: skip
+    names = [n for n in names if (folder / n).is_file()] or ["student_latest.zip"]
+    if len(names) == 1:
+        return {"chosen": names[0], "candidates": {}}
+    scenarios = list(dict.fromkeys(config.scenarios))
+    scores: dict[str, dict[str, float]] = {}
+    for name in names:
+        results = [evaluate(EvalConfig(str(folder / name), sc, config.validation_episodes,
+                                       config.validation_seed, config.workers,
+                                       dict(config.env_options)), progress=progress)
+                   for sc in scenarios]  # fmt: skip
+        scores[name] = {
+            "success_rate": float(np.mean([r["success_rate"] for r in results])),
+            "collision_rate": float(np.mean([r["collision_rate"] for r in results])),
+            "crash_rate": float(np.mean([r["crash_rate"] for r in results])),
+        }
+    chosen = max(names, key=lambda n: (scores[n]["success_rate"], -scores[n]["collision_rate"]
+                                       - scores[n]["crash_rate"], names.index(n)))  # fmt: skip
+    return {"chosen": chosen, "scenarios": scenarios, "episodes": config.validation_episodes,
+            "seed": config.validation_seed, "candidates": scores}  # fmt: skip
 
 
 def _holdout_errors(
@@ -929,6 +997,6 @@ def quick_config(**overrides: Any) -> DistillConfig:
         env_options={"action_delay_steps": 1, "start_jitter_m": 0.05},
         max_episode_steps=100, workers=1, net_arch=(64, 64), epochs_per_iteration=60,
         final_epochs=100, batch_size=64, holdout_every=3, eval_scenarios=("seed",),
-        eval_episodes=2, eval_expert_episodes=0, eval_filter_episodes=0,
+        eval_episodes=2, eval_expert_episodes=0, eval_filter_episodes=0, select_from_last=1,
     )  # fmt: skip
     return replace(base, **overrides)

@@ -14,7 +14,10 @@ Each ``act``:
    ``horizon_steps`` control steps; the other drone moves at its observed velocity;
 3. if a predicted position comes closer to the other drone than
    ``params.safety_radius_m + separation_margin_m`` or closer to the position bounds
-   (or the floor) than ``bound_margin_m``, the expert's action is applied instead.
+   (or the floor) than ``bound_margin_m``, or a predicted body velocity or rate leaves
+   ``envelope_factor`` times its bound of constraint (6) (the expert itself rides the
+   bounds, which are soft in its OCP; far beyond them the drone is tumbling, long before
+   it reaches a position bound), the expert's action is applied instead.
 
 Interventions are counted per episode; ``diagnostics.status`` is ``"ok"`` for the
 student's action and ``"filtered"`` for the expert's (so the evaluator's status counts
@@ -97,6 +100,8 @@ class SafetyFilter:
     :param horizon_steps: control steps predicted after the actions in flight.
     :param separation_margin_m: extra distance to keep beyond ``params.safety_radius_m`` (m).
     :param bound_margin_m: distance to keep from the position bounds and the floor (m).
+    :param envelope_factor: predicted |v_i| and |omega_i| (body frame) must stay within
+        this many times ``params.velocity_bound_mps`` / ``params.rate_bound_radps`` (-).
     :param rollout: ``"student"`` or ``"hold"`` (:class:`FilterRollout`).
     """
 
@@ -109,6 +114,7 @@ class SafetyFilter:
         horizon_steps: int = 10,
         separation_margin_m: float = 0.01,
         bound_margin_m: float = 0.03,
+        envelope_factor: float = 1.5,
         rollout: str | FilterRollout = FilterRollout.STUDENT,
     ) -> None:
         self.student, self.expert = student, expert
@@ -123,6 +129,8 @@ class SafetyFilter:
                             ("bound_margin_m", bound_margin_m)):  # fmt: skip
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite distance >= 0 (m), got {value!r}")
+        if not (math.isfinite(envelope_factor) and envelope_factor >= 1.0):
+            raise ValueError(f"envelope_factor must be finite and >= 1, got {envelope_factor!r}")
         self.horizon_steps = int(horizon_steps)
         self.separation_margin_m = float(separation_margin_m)
         self.bound_margin_m = float(bound_margin_m)
@@ -134,6 +142,8 @@ class SafetyFilter:
         self.keep_out_m = params.safety_radius_m + self.separation_margin_m
         self._bound = params.position_bound_m - self.bound_margin_m
         self._floor = self.bound_margin_m
+        self._max_speed = envelope_factor * params.velocity_bound_mps
+        self._max_rate = envelope_factor * params.rate_bound_radps
         self._rpm_scale = 0.5 * params.rpm_max
         self._step = rk4_step(params, self.env.control_dt_s, with_disturbance=True)
         self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
@@ -233,6 +243,8 @@ class SafetyFilter:
                 sep < self.keep_out_m
                 or float(np.max(np.abs(p))) > self._bound
                 or p[2] < self._floor
+                or float(np.max(np.abs(x[7:10]))) > self._max_speed
+                or float(np.max(np.abs(x[10:13]))) > self._max_rate
                 or not math.isfinite(sep)
             ):
                 return min_sep, False
