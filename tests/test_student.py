@@ -124,3 +124,16 @@ def test_network_weights_round_trip_through_npz(saved_student: Path, tmp_path: P
     again = StudentNetwork.load_npz(tmp_path / "w.npz")
     obs = _observations(8)
     np.testing.assert_array_equal(again.batch(obs), network.batch(obs))
+
+
+def test_plan_is_the_network_rolled_out_on_the_model(saved_student: Path) -> None:
+    """The plan (read lazily, as the flight runner does) starts with the action taken."""
+    policy = load_student_policy(saved_student, {"action_delay_steps": 1}, plan_steps=5)
+    obs = _observations(4)[0]
+    action = policy.act(obs)
+    diag = policy.diagnostics
+    assert diag.plan_states.shape == (6, 13) and diag.plan_controls.shape == (5, 4)
+    rpm = (action.astype(float) + 1.0) * 0.5 * policy.params.rpm_max
+    np.testing.assert_allclose(diag.plan_controls[0], rpm, rtol=1e-6)
+    assert np.all(np.isfinite(diag.plan_states))
+    assert load_student_policy(saved_student, plan_steps=0).plan_steps == 0

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ import numpy as np
 
 from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
 
 __all__ = ["StudentNetwork", "StudentPolicy", "load_student_policy", "STUDENT_META_KEY"]
@@ -30,7 +32,7 @@ STUDENT_META_KEY = "cf_overtake_student"
 """Attribute of the saved PPO model holding the env the student was trained for (SB3
 saves the model's plain attributes in the zip, and ``PPO.load`` restores them)."""
 
-_POLICY_OPTIONS = ("safety_filter", "filter_options")
+_POLICY_OPTIONS = ("safety_filter", "filter_options", "plan_steps")
 _EXPERT_OPTIONS = ("obstacle_prediction", "compensate_delay", "disturbance_gain")
 
 
@@ -154,6 +156,44 @@ class StudentNetwork:
         return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True)))
 
 
+class _LazyPlanDiagnostics(PolicyDiagnostics):
+    """:class:`PolicyDiagnostics` whose plan is computed when first read.
+
+    The evaluator never reads a plan, the flight runner does: the student's fast path
+    pays only for this object (~1 us), a flight for the rollout (~0.1 ms per step).
+    """
+
+    def __init__(self, compute_ms: float, planner: Callable[[], tuple[np.ndarray, np.ndarray]]):
+        self._planner: Callable[[], tuple[np.ndarray, np.ndarray]] | None = planner
+        self._plan: tuple[np.ndarray, np.ndarray] | None = None
+        super().__init__(compute_ms=compute_ms)
+
+    def _get(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._plan is None and self._planner is not None:
+            self._plan, self._planner = self._planner(), None
+        return self._plan  # type: ignore[return-value]
+
+    @property  # type: ignore[override]
+    def plan_states(self) -> np.ndarray:
+        """The student rolled out on the model: states (plan_steps+1, 13)."""
+        return self._get()[0]
+
+    @plan_states.setter
+    def plan_states(self, value: np.ndarray | None) -> None:
+        if value is not None:
+            raise AttributeError("a student's plan is computed, not set")
+
+    @property  # type: ignore[override]
+    def plan_controls(self) -> np.ndarray:
+        """The rotor speeds of that rollout (plan_steps, 4) (RPM)."""
+        return self._get()[1]
+
+    @plan_controls.setter
+    def plan_controls(self, value: np.ndarray | None) -> None:
+        if value is not None:
+            raise AttributeError("a student's plan is computed, not set")
+
+
 class StudentPolicy:
     """The student behind the :class:`Policy` interface: stateless, microseconds per action.
 
@@ -161,6 +201,14 @@ class StudentPolicy:
     :param control: the control mode it was trained for (``policy.control`` tells
         ``fly.py`` which mode to fly in).
     :param meta: what it was trained for (env options, ...), for the record.
+    :param plan_steps: > 0: ``diagnostics.plan_states`` / ``plan_controls`` are the
+        student rolled out on the model (nominal drone) for this many steps, the way the
+        MPC reports its plan, computed only when read (~0.1 ms per step). ``fly.py``'s
+        runner turns a rotor-speed plan into attitude setpoints a few (4) stages ahead;
+        from a bare rotor-speed action (one-step prediction) the student's simulated
+        flight tipped past 45 deg, with the plan it reaches the target. 0: no plan.
+    :param action_delay_steps: the env's action delay (the plan starts after it).
+    :param params: the model of the plan.
     """
 
     def __init__(
@@ -168,10 +216,28 @@ class StudentPolicy:
         network: StudentNetwork,
         control: ControlMode | str = ControlMode.ROTOR_SPEEDS,
         meta: dict[str, Any] | None = None,
+        *,
+        plan_steps: int = 6,
+        action_delay_steps: int = 1,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+        control_dt_s: float = 0.02,
     ) -> None:
         self.network = network
         self.control = ControlMode(control)
         self.meta = dict(meta or {})
+        if plan_steps < 0 or action_delay_steps < 0:
+            raise ValueError("plan_steps and action_delay_steps must be >= 0")
+        if plan_steps and self.control is not ControlMode.ROTOR_SPEEDS:
+            raise ValueError("a student plan needs control='rotor_speeds'")
+        self.plan_steps = int(plan_steps)
+        self.action_delay_steps = int(action_delay_steps)
+        self.params = params
+        self.control_dt_s = float(control_dt_s)
+        self._step: Any = None
+        if self.plan_steps:
+            from cf_overtake.dynamics import rk4_step
+
+            self._step = rk4_step(params, control_dt_s)
         self._diag = PolicyDiagnostics(compute_ms=0.0)
 
     def reset(self) -> None:
@@ -199,8 +265,46 @@ class StudentPolicy:
                 f"got shape {x.shape}"
             )
         action = self.network(x)
-        self._diag = PolicyDiagnostics(compute_ms=1e3 * (time.perf_counter() - t0))
+        if self.plan_steps:
+            obs_copy, action_copy = x.copy(), action.copy()
+            self._diag = _LazyPlanDiagnostics(1e3 * (time.perf_counter() - t0),
+                                              lambda: self._plan(obs_copy, action_copy))
+        else:
+            self._diag = PolicyDiagnostics(compute_ms=1e3 * (time.perf_counter() - t0))
         return action
+
+    def _plan(self, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Roll the network out on the model: states (plan_steps+1, 13) from the one at
+        which ``action`` takes effect, and the rotor speeds (plan_steps, 4) (RPM).
+
+        The actions in flight are taken as the observation's previous action (exact for
+        a delay of one step, the default; a longer delay would need their history)."""
+        from cf_overtake import quaternion as quat
+        from cf_overtake.envs.observation import build_observation, split_observation
+
+        parts = split_observation(obs)
+        x = parts["ego_state"]
+        x[3:7] = quat.normalize(x[3:7])
+        target, o_pos, o_vel = parts["target"], parts["obstacle_pos"], parts["obstacle_vel"]
+        scale, dt = 0.5 * self.params.rpm_max, self.control_dt_s
+        queue = [parts["prev_action"]] * self.action_delay_steps + [action]
+        states, controls, pending, k = [], [], self.action_delay_steps, 0
+        while len(controls) < self.plan_steps:
+            a = queue.pop(0)
+            u = (np.asarray(a, dtype=float) + 1.0) * scale
+            if pending:
+                pending -= 1
+            else:
+                states.append(x)
+                controls.append(u)
+            x = np.asarray(self._step(x, u)).ravel()
+            x[3:7] = quat.normalize(x[3:7])
+            k += 1
+            last_sent = queue[-1] if queue else a
+            o = build_observation(x, target, o_pos + o_vel * (k * dt), o_vel, last_sent)
+            queue.append(self.network(o))
+        states.append(x)
+        return np.asarray(states), np.asarray(controls)
 
 
 def load_student_sb3(path: str | Path) -> Any:
@@ -220,7 +324,9 @@ def load_student_policy(
 
     :param env_config: keyword arguments of the env it will act in; its control mode
         and control period must match the student's.
-    :param overrides: ``safety_filter=True`` wraps it in the MPC safety filter
+    :param overrides: ``plan_steps=N`` (default 6, 0: none): the length of the model
+        rollout the student reports as its plan (see :class:`StudentPolicy`);
+        ``safety_filter=True`` wraps it in the MPC safety filter
         (:mod:`cf_overtake.policies.safety_filter`), whose expert takes the MPC options
         (``obstacle_prediction``, ...) and ``filter_options`` (a dict of
         :class:`~cf_overtake.policies.safety_filter.SafetyFilter` arguments).
@@ -259,7 +365,13 @@ def load_student_policy(
             f"the student at {path} was trained at a control period of {trained_dt} s, the env "
             f"steps {cfg['control_dt_s']} s"
         )
-    student = StudentPolicy(StudentNetwork.from_sb3(model.policy), control, meta)
+    student = StudentPolicy(
+        StudentNetwork.from_sb3(model.policy), control, meta,
+        plan_steps=int(overrides.get("plan_steps", 6)),
+        action_delay_steps=int(cfg.get("action_delay_steps",
+                                       trained_env.get("action_delay_steps", 0))),
+        params=cfg.get("params", DEFAULT_PARAMS), control_dt_s=trained_dt,
+    )  # fmt: skip
     if not filtered:
         return student
     from cf_overtake.policies.registry import load_policy
