@@ -351,7 +351,12 @@ class AcadosRtiBackend:
         return solver
 
     def reset(self) -> None:
-        """The next solve starts cold (warm-up iterations)."""
+        """The next solve starts cold: solver memory cleared, warm-up iterations.
+
+        Measured (DAgger labelling): after a run of failed QPs every later solve of the
+        same acados solver failed too, across episodes, until its memory was reset.
+        """
+        self._solver.reset()
         self._first = True
 
     def _set_target(self, x_trg: np.ndarray) -> None:
@@ -392,6 +397,9 @@ class AcadosRtiBackend:
                 break
         self._first = False
         io.pull()
+        if status not in (0, 2):  # a failed QP leaves the solver's memory unusable
+            self._solver.reset()
+            self._first = True
         X, U = io.x_out.copy(), io.u_out.copy()
         ok = status in (0, 2) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
         return BackendSolution(
