@@ -24,10 +24,10 @@ def reset_solver_memory(policy: Any) -> bool:
     """Clear the acados solver's internal memory (iterates, multipliers) of an MPC policy.
 
     Measured: after a run of failed QPs (acados status 4, e.g. on states inside the
-    keep-out sphere) every later solve of the same solver fails too, through
-    ``MPCPolicy.reset()`` and across episodes (``AcadosRtiBackend.reset`` only re-arms
-    the warm-up count); ``AcadosOcpSolver.reset()`` recovers it. In a DAgger run one
-    rollout worker lost every label of 6 iterations that way.
+    keep-out sphere) every later solve of the same solver failed too, across episodes;
+    ``AcadosOcpSolver.reset()`` recovers it. In a DAgger run one rollout worker lost
+    every label of 6 iterations that way. ``AcadosRtiBackend`` now does this itself at
+    reset and after a failed QP; this helper stays for solvers reached from outside.
 
     :returns: whether there was an acados solver to reset.
     """
