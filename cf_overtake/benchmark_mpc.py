@@ -8,7 +8,6 @@ medians from the same run.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from cf_overtake.jsonio import write_json
 from cf_overtake.mpc.closed_loop import CASES, ClosedLoopResult, run_closed_loop
 from cf_overtake.mpc.config import MPCConfig
 from cf_overtake.mpc.controller import MPC
@@ -81,9 +81,7 @@ def run_mpc_benchmark(
                 by_solver[BASELINE]["median_ms"] / by_solver[REALTIME]["median_ms"]
             )
     if json_path is not None:
-        path = Path(json_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=2))
+        write_json(json_path, out)
     return out
 
 

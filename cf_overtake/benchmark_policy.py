@@ -15,7 +15,6 @@ recorded with them: on a shared machine, re-run on a quiet one before quoting fi
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -24,6 +23,8 @@ from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
+
+from cf_overtake.jsonio import write_json
 
 __all__ = ["time_policy", "run_policy_benchmark", "format_table", "TARGETS"]
 
@@ -149,9 +150,7 @@ def run_policy_benchmark(
         ),
     }
     if json_path is not None:
-        path = Path(json_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(report, indent=2))
+        write_json(json_path, report)
     return report
 
 

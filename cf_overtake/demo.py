@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from cf_overtake.benchmark_mpc import summarize
+from cf_overtake.jsonio import write_json
 from cf_overtake.mpc.closed_loop import CASES, run_closed_loop
 from cf_overtake.mpc.config import MPCConfig
 from cf_overtake.plots import save_flight_figures
@@ -81,5 +81,5 @@ def main(out_dir: Path | None = None) -> Path:
     speed = run_mpc_benchmark(quick=True)
     metrics["solver_speed_quick"] = {"cases": speed["cases"], "speedup": speed["speedup"]}
     metrics["mujoco"] = run_mujoco_demo(out)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(out / "metrics.json", metrics)
     return out

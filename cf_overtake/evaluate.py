@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from cf_overtake.jsonio import to_jsonable, write_json
+
 __all__ = ["EvalConfig", "EpisodeResult", "evaluate", "run_episode", "aggregate"]
 
 DEFAULT_ENV_OPTIONS: dict[str, Any] = {
@@ -244,15 +246,13 @@ def evaluate(
     results = _run_parallel(config, seeds, progress)
     budget_ms = 1e3 * float(config.env_options.get("control_dt_s", 0.02))
     metrics = aggregate(results, budget_ms)
-    metrics["config"] = _jsonable(asdict(config))
+    metrics["config"] = json.loads(json.dumps(asdict(config), default=to_jsonable))
     metrics["wall_time_s"] = time.perf_counter() - t0
     if plots_dir is not None or video_path is not None:
         metrics["representative_seed"] = seeds[0]
         _representative(config, seeds[0], plots_dir, video_path)
     if json_path is not None:
-        path = Path(json_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(metrics, indent=2))
+        write_json(json_path, metrics)
     return metrics
 
 
@@ -281,13 +281,3 @@ def _representative(
         write_episode_video(frames, video_path, fps=round(1.0 / unwrapped.control_dt_s))
     env.close()
     return result
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float | int | str | bool) or obj is None:
-        return obj
-    return repr(obj)

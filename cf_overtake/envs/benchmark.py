@@ -7,7 +7,6 @@ env's, not the policy's); episodes end by the time limit or by drifting out.
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from cf_overtake.envs.registration import ENV_ID, register_envs
+from cf_overtake.jsonio import write_json
 
 __all__ = ["run_env_benchmark", "format_table"]
 
@@ -99,9 +99,7 @@ def run_env_benchmark(
         "machine": {"python": platform.python_version(), "processor": platform.machine()},
     }
     if json_path is not None:
-        path = Path(json_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(report, indent=2))
+        write_json(json_path, report)
     return report
 
 

@@ -8,7 +8,7 @@ check and the benchmark's workload.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -119,7 +119,6 @@ class ClosedLoopResult:
     closed_loop_cost: float
     target_m: np.ndarray
     safety_radius_m: float
-    plans: list[np.ndarray] = field(default_factory=list, repr=False)
 
     @property
     def final_target_distance_m(self) -> float:
@@ -151,7 +150,6 @@ def run_closed_loop(
     *,
     duration_s: float | None = None,
     mpc: MPC | None = None,
-    keep_plans: bool = False,
 ) -> ClosedLoopResult:
     """Fly ``case`` with the MPC on the RK4 model.
 
@@ -176,7 +174,6 @@ def run_closed_loop(
     solve_ms = np.zeros(steps)
     iterations = np.zeros(steps, dtype=int)
     statuses: list[str] = []
-    plans: list[np.ndarray] = []
     cost = 0.0
     for k in range(steps + 1):
         t = k * dt
@@ -189,8 +186,6 @@ def run_closed_loop(
         solve_ms[k] = sol.solve_ms
         iterations[k] = sol.iterations
         statuses.append(sol.status.value)
-        if keep_plans:
-            plans.append(sol.states)
         cost += stage_cost(states[k], sol.u0_rpm, x_trg, problem)
         x = np.asarray(plant(states[k], sol.u0_rpm)).ravel()
         x[QUAT] /= np.linalg.norm(x[QUAT])
@@ -208,5 +203,4 @@ def run_closed_loop(
         closed_loop_cost=cost,
         target_m=target,
         safety_radius_m=problem.keepout_radius_m,
-        plans=plans,
     )

@@ -181,11 +181,6 @@ class ProblemData:
         out[..., 3] = u[..., 3] / self.params.weight_n - 1.0
         return out
 
-    # Rotor-model names kept for readability where only that model is meant.
-    def to_rpm(self, du: np.ndarray) -> np.ndarray:
-        """Scaled control deviation -> rotor speeds (RPM) (rotor model)."""
-        return self.to_physical(du)
-
     def target_state(self, target_m: np.ndarray) -> np.ndarray:
         """x_trg: level and motionless at the target position (nx,)."""
         if self.is_rotor:
