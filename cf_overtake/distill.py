@@ -109,7 +109,8 @@ class DistillConfig:
     env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
     """Env keyword arguments of the rollouts (default: the evaluator's realism)."""
     rollout_env_overrides: dict[str, Any] = field(
-        default_factory=lambda: {"terminate_on_success": False})
+        default_factory=lambda: {"terminate_on_success": False}
+    )
     """Env keyword arguments of the rollouts only (not of the evaluation): by default the
     drone keeps hovering at the target after the success, so the dataset holds the
     precise hover that success needs (episodes end at the target after ~0.2 s else)."""
@@ -576,9 +577,14 @@ def make_student_model(config: DistillConfig, data: Dataset) -> Any:
     # Start from the mean expert action (near hover) rather than from zero (RPM 11000).
     with torch.no_grad():
         model.policy.action_net.bias.copy_(torch.as_tensor(data.actions[train].mean(axis=0)))
-    setattr(model, STUDENT_META_KEY, {"env_options": dict(config.env_options),
-                                      "control": config.env_options.get("control",
-                                                                        "rotor_speeds")})
+    setattr(
+        model,
+        STUDENT_META_KEY,
+        {
+            "env_options": dict(config.env_options),
+            "control": config.env_options.get("control", "rotor_speeds"),
+        },
+    )
     return model
 
 
@@ -629,7 +635,7 @@ def train_student(
         order = torch.randperm(n, generator=generator)
         running = 0.0
         for k in range(steps_per_epoch):
-            idx = order[k * config.batch_size:(k + 1) * config.batch_size]
+            idx = order[k * config.batch_size : (k + 1) * config.batch_size]
             loss = torch.mean((mean_actions(policy, x[idx]) - y[idx]) ** 2)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -844,7 +850,8 @@ def distill(
         },
     }  # fmt: skip
     card["training"]["holdout_action_rms_rpm"] = 11000.0 * math.sqrt(
-        card["training"]["holdout_action_mse"])
+        card["training"]["holdout_action_mse"]
+    )
     path = folder / STUDENT_NAME
     card["selection"] = _select(folder, config, progress)
     shutil.copy2(folder / card["selection"]["chosen"], path)
@@ -853,10 +860,12 @@ def distill(
 
         model = PPO.load(path, env=_training_env(config, len(config.scenarios)), device="cpu")
         network = StudentNetwork.from_sb3(model.policy)
-        card["training"].update(_holdout_errors(
-            network, StudentNetwork.load_npz(untrained_path), data, config))
+        card["training"].update(
+            _holdout_errors(network, StudentNetwork.load_npz(untrained_path), data, config)
+        )
         card["training"]["holdout_action_rms_rpm"] = 11000.0 * math.sqrt(
-            card["training"]["holdout_action_mse"])
+            card["training"]["holdout_action_mse"]
+        )
     card["evaluation"] = _evaluate_all(str(path), config, progress)
     if config.finetune_steps > 0:
         card["finetune"] = _finetune_and_compare(model, config, folder, card, progress)
@@ -921,11 +930,13 @@ def _evaluate_all(path: str, config: DistillConfig, progress: bool) -> dict[str,
         out["student"] = evaluate_policy_file(path, config, config.eval_episodes,
                                               progress=progress)  # fmt: skip
     if config.eval_expert_episodes:
-        out["expert"] = evaluate_policy_file(config.expert, config,
-                                             config.eval_expert_episodes, progress=progress)
+        out["expert"] = evaluate_policy_file(
+            config.expert, config, config.eval_expert_episodes, progress=progress
+        )
     if config.eval_filter_episodes:
         out["student_filtered"] = evaluate_policy_file(
-            path, config, config.eval_filter_episodes, {"safety_filter": True}, progress)
+            path, config, config.eval_filter_episodes, {"safety_filter": True}, progress
+        )
     if "student" in out and "expert" in out:
         out["success_gap_pp"] = {
             name: 100.0 * (out["expert"][name]["success_rate"]
@@ -946,7 +957,8 @@ def _finetune_and_compare(
     model.save(tuned)
     episodes = config.eval_episodes or 20
     before = card["evaluation"].get("student") or evaluate_policy_file(
-        str(distilled), config, episodes, progress=progress)
+        str(distilled), config, episodes, progress=progress
+    )
     after = evaluate_policy_file(str(tuned), config, episodes, progress=progress)
     helps = _mean_success(after) > _mean_success(before)
     if helps:

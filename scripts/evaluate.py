@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Evaluate a policy on CfOvertake-v0 (MuJoCo): success, collisions, separation, compute.
 
-    python scripts/evaluate.py --policy mpc --scenario seed --episodes 50 --json out.json
-    python scripts/evaluate.py --policy nn --scenario overtake --episodes 50 --video ep.mp4
+python scripts/evaluate.py --policy mpc --scenario seed --episodes 50 --json out.json
+python scripts/evaluate.py --policy nn --scenario overtake --episodes 50 --video ep.mp4
 """
 
 from __future__ import annotations

@@ -22,40 +22,84 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
     """Command line -> :class:`FlyArgs` (see its docstring for every field)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--policy", default="mpc", help="mpc, nn or a path to a saved policy")
-    p.add_argument("--uri", default=None,
-                   help="Crazyflie URI (default: $CFLIB_URI or radio://0/80/2M/E7E7E7E7E7)")
+    p.add_argument(
+        "--uri",
+        default=None,
+        help="Crazyflie URI (default: $CFLIB_URI or radio://0/80/2M/E7E7E7E7E7)",
+    )
     p.add_argument("--sim", action="store_true", help="fly the simulated Crazyflie")
     p.add_argument("--fast", action="store_true", help="simulation as fast as possible")
-    p.add_argument("--dry-run", action="store_true",
-                   help="connect, log, print the setpoints; never command the motors")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="connect, log, print the setpoints; never command the motors",
+    )
     p.add_argument("--scenario", default="seed", help="seed, overtake, crossing or random")
     p.add_argument("--seed", type=int, default=0, help="scenario and simulation seed")
-    p.add_argument("--control", default=None, choices=("attitude", "rotor_speeds"),
-                   help="the policy's control mode (default: the policy's own)")
-    p.add_argument("--json", dest="json_path", default=None,
-                   help="write the summary as JSON to this path (- for stdout)")
-    p.add_argument("--out", dest="out_dir", default=None,
-                   help="directory for the flight log (NPZ, CSV), figure and summary")
+    p.add_argument(
+        "--control",
+        default=None,
+        choices=("attitude", "rotor_speeds"),
+        help="the policy's control mode (default: the policy's own)",
+    )
+    p.add_argument(
+        "--json",
+        dest="json_path",
+        default=None,
+        help="write the summary as JSON to this path (- for stdout)",
+    )
+    p.add_argument(
+        "--out",
+        dest="out_dir",
+        default=None,
+        help="directory for the flight log (NPZ, CSV), figure and summary",
+    )
     p.add_argument("--no-figures", dest="figures", action="store_false")
-    p.add_argument("--no-live", dest="live", action="store_false",
-                   help="no live terminal line")
-    p.add_argument("--policy-timeout", dest="policy_timeout_s", type=float, default=15.0,
-                   help="land if the target is not reached in this many seconds")
+    p.add_argument("--no-live", dest="live", action="store_false", help="no live terminal line")
+    p.add_argument(
+        "--policy-timeout",
+        dest="policy_timeout_s",
+        type=float,
+        default=15.0,
+        help="land if the target is not reached in this many seconds",
+    )
     sim = p.add_argument_group("simulated radio and faults (with --sim)")
     sim.add_argument("--uplink-ms", type=float, default=5.0, help="uplink latency tau_t (ms)")
-    sim.add_argument("--downlink-ms", type=float, default=10.0,
-                     help="downlink latency tau_r (ms)")
+    sim.add_argument("--downlink-ms", type=float, default=10.0, help="downlink latency tau_r (ms)")
     sim.add_argument("--packet-loss", type=float, default=0.0, help="loss each way (0..1)")
-    sim.add_argument("--link-drop-at", dest="link_drop_at_s", type=float, default=None,
-                     help="drop the link at this time (s)")
-    sim.add_argument("--latency-spike-at", dest="latency_spike_at_s", type=float,
-                     default=None, help="+100 ms latency for 0.5 s from this time (s)")
-    sim.add_argument("--freeze-estimator-at", dest="freeze_estimator_at_s", type=float,
-                     default=None, help="freeze the estimator from this time (s)")
-    sim.add_argument("--faults", type=parse_faults, default=(),
-                     help="fault campaign: all, or e.g. link_drop,packet_loss")
-    sim.add_argument("--seeds", type=parse_seeds, default=(0, 1, 2, 3, 4),
-                     help="seeds of the fault campaign, e.g. 0-4 or 1,5,9")
+    sim.add_argument(
+        "--link-drop-at",
+        dest="link_drop_at_s",
+        type=float,
+        default=None,
+        help="drop the link at this time (s)",
+    )
+    sim.add_argument(
+        "--latency-spike-at",
+        dest="latency_spike_at_s",
+        type=float,
+        default=None,
+        help="+100 ms latency for 0.5 s from this time (s)",
+    )
+    sim.add_argument(
+        "--freeze-estimator-at",
+        dest="freeze_estimator_at_s",
+        type=float,
+        default=None,
+        help="freeze the estimator from this time (s)",
+    )
+    sim.add_argument(
+        "--faults",
+        type=parse_faults,
+        default=(),
+        help="fault campaign: all, or e.g. link_drop,packet_loss",
+    )
+    sim.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=(0, 1, 2, 3, 4),
+        help="seeds of the fault campaign, e.g. 0-4 or 1,5,9",
+    )
     return FlyArgs(**vars(p.parse_args(argv)))
 
 

@@ -43,9 +43,10 @@ def test_quick_run_improves_clearly_over_the_untrained_student(run: Path) -> Non
     """Action error on held-out episodes of the expert's own states, and on all of them."""
     card = json.loads((run / "student_card.json").read_text())
     t = card["training"]
-    trained, untrained = t["holdout_action_mse_expert_states"], t[
-        "untrained_holdout_action_mse_expert_states"
-    ]
+    trained, untrained = (
+        t["holdout_action_mse_expert_states"],
+        t["untrained_holdout_action_mse_expert_states"],
+    )
     assert trained < 0.2 * untrained
     assert t["holdout_action_mse"] < 0.5 * t["untrained_holdout_action_mse"]
 
@@ -86,9 +87,7 @@ def test_dataset_on_disk_carries_its_config_and_every_iteration(run: Path) -> No
     assert betas == {0: 1.0, 1: beta_schedule(config, 1)}
 
 
-def test_resume_extends_a_run_and_refuses_changed_data_settings(
-    run: Path, tmp_path: Path
-) -> None:
+def test_resume_extends_a_run_and_refuses_changed_data_settings(run: Path, tmp_path: Path) -> None:
     import shutil
 
     copy = tmp_path / "copy"

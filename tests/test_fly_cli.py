@@ -35,7 +35,11 @@ def test_without_a_radio_it_says_so_and_how_to_fly_in_sim_quickly_and_without_tr
     start = time.monotonic()
     done = subprocess.run(
         [sys.executable, str(SCRIPT), "--policy", "mpc"],
-        capture_output=True, text=True, timeout=60, env=env, cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        cwd=ROOT,
     )
     assert time.monotonic() - start < 30
     assert done.returncode == 2
@@ -83,8 +87,13 @@ def test_bad_arguments_are_one_line_errors(args: FlyArgs, message: str, capsys) 
 
 
 def test_sim_fast_flight_end_to_end_writes_log_figure_and_json(tmp_path: Path) -> None:
-    args = FlyArgs(sim=True, fast=True, live=False, out_dir=str(tmp_path / "flight"),
-                   json_path=str(tmp_path / "summary.json"))
+    args = FlyArgs(
+        sim=True,
+        fast=True,
+        live=False,
+        out_dir=str(tmp_path / "flight"),
+        json_path=str(tmp_path / "summary.json"),
+    )
     with patch.object(app, "_load_policy", return_value=GoToPolicy()):
         assert app.main(args) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -97,8 +106,13 @@ def test_sim_fast_flight_end_to_end_writes_log_figure_and_json(tmp_path: Path) -
 
 
 def test_fault_campaign_cli_prints_the_table_and_writes_json(tmp_path: Path, capsys) -> None:
-    args = FlyArgs(sim=True, fast=True, faults=("link_drop", "frozen_estimator"), seeds=(3,),
-                   json_path=str(tmp_path / "faults.json"))
+    args = FlyArgs(
+        sim=True,
+        fast=True,
+        faults=("link_drop", "frozen_estimator"),
+        seeds=(3,),
+        json_path=str(tmp_path / "faults.json"),
+    )
     with patch.object(app, "_load_policy", return_value=GoToPolicy()):
         assert app.main(args) == 0
     out = capsys.readouterr().out
@@ -138,9 +152,21 @@ def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_pat
     _require_load_policy(policy)
     out = tmp_path / "summary.json"
     done = subprocess.run(
-        [sys.executable, str(SCRIPT), "--sim", "--fast", "--policy", policy, "--no-live",
-         "--json", str(out)],
-        capture_output=True, text=True, timeout=240, cwd=ROOT,
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--sim",
+            "--fast",
+            "--policy",
+            policy,
+            "--no-live",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(out.read_text())
@@ -153,9 +179,24 @@ def test_fault_campaign_with_the_mpc_every_case_ends_safely(tmp_path: Path) -> N
     _require_load_policy()
     out = tmp_path / "faults.json"
     done = subprocess.run(
-        [sys.executable, str(SCRIPT), "--sim", "--fast", "--policy", "mpc", "--faults", "all",
-         "--seeds", "0-1", "--json", str(out)],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--sim",
+            "--fast",
+            "--policy",
+            "mpc",
+            "--faults",
+            "all",
+            "--seeds",
+            "0-1",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
     summary = json.loads(out.read_text())

@@ -162,8 +162,9 @@ class Rig:
             state_config.data_received_cb.call(int(t * 1e3), self.drone.packet(), state_config)
         if t >= self.next_bat_t:
             self.next_bat_t = t + 0.1
-            battery_config.data_received_cb.call(int(t * 1e3), {"pm.vbat": self.vbat},
-                                                 battery_config)
+            battery_config.data_received_cb.call(
+                int(t * 1e3), {"pm.vbat": self.vbat}, battery_config
+            )
 
     def link(self) -> CflibLink:
         return CflibLink(URI, crazyflie=self.cf, probe=False)
@@ -173,8 +174,9 @@ class Rig:
         return [c[0] for c in self.calls.mock_calls]
 
 
-CONFIG = FlightConfig(threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5,
-                      settle_tolerance_m=0.08)
+CONFIG = FlightConfig(
+    threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5, settle_tolerance_m=0.08
+)
 
 
 def _fly(rig: Rig, policy: HoverPolicy | None = None, config: FlightConfig = CONFIG):
@@ -222,8 +224,14 @@ def test_known_packet_through_the_link_gives_the_known_state() -> None:
     rig = Rig()
     with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
         packet = {name: 0 for name, _ in STATE_ESTIMATE_VARIABLES}
-        packet.update({"stateEstimateZ.x": 250, "stateEstimateZ.z": 480,
-                       "stateEstimateZ.quat": 0xC0000000, "stateEstimateZ.ratePitch": 100})
+        packet.update(
+            {
+                "stateEstimateZ.x": 250,
+                "stateEstimateZ.z": 480,
+                "stateEstimateZ.quat": 0xC0000000,
+                "stateEstimateZ.ratePitch": 100,
+            }
+        )
         rig.configs[0].data_received_cb.call(1234, packet, rig.configs[0])
         estimate = link.latest_estimate()
         assert estimate is not None
@@ -321,8 +329,13 @@ def test_ticks_follow_the_estimates_so_the_policy_sees_fresh_states() -> None:
 
 def test_fixed_clock_ticks_stream_at_50_hz_too() -> None:
     rig = Rig()
-    config = FlightConfig(threaded_policy=False, policy_timeout_s=1.0, settle_s=0.5,
-                          settle_tolerance_m=0.08, sync_to_estimates=False)
+    config = FlightConfig(
+        threaded_policy=False,
+        policy_timeout_s=1.0,
+        settle_s=0.5,
+        settle_tolerance_m=0.08,
+        sync_to_estimates=False,
+    )
     result = _fly(rig, config=config)
     assert result.outcome == Outcome.LANDED
     gaps = np.diff(rig.setpoint_times[1:])
@@ -417,7 +430,8 @@ def test_stop_sequence_is_given_time_to_leave_before_the_link_closes() -> None:
     rig = Rig()
     times: dict[str, float] = {}
     rig.cf.commander.send_notify_setpoint_stop.side_effect = lambda *a: times.setdefault(
-        "notify", rig.clock.t)
+        "notify", rig.clock.t
+    )
     rig.cf.close_link.side_effect = lambda: times.setdefault("close", rig.clock.t)
     _fly(rig)
     assert times["close"] - times["notify"] >= 0.1 - 1e-9
@@ -452,4 +466,3 @@ def test_fake_clock_is_what_the_link_sleeps_on() -> None:
         t = link.now()
         link.sleep_until(t + 0.5)
         assert link.now() == pytest.approx(t + 0.5)
-

@@ -106,6 +106,7 @@ def test_attitude_mode_uses_the_env_action_map() -> None:
         def reset(self) -> None: ...
         def act(self, obs):
             return attitude_to_action(AttitudeCommand(0.1, -0.2, 0.3, 0.3), P)
+
         diagnostics = PolicyDiagnostics()
 
     step = PolicyRunner(Fixed(), "attitude", P, threaded=False).step(0, OBS, hover_state())
@@ -123,7 +124,8 @@ def test_slow_policy_in_real_time_falls_back_on_the_previous_plan() -> None:
         late = runner.step(3, OBS, hover_state())
         assert late.overrun and late.status == "fallback_plan"
         expected = predict_attitude_command(
-            hover_state(), hover_control(P) + 3.0, STEP, P)  # plan_controls[3 - 0]
+            hover_state(), hover_control(P) + 3.0, STEP, P
+        )  # plan_controls[3 - 0]
         assert late.target.thrust_n == pytest.approx(expected.thrust_n, rel=1e-9)
     finally:
         runner.close()
@@ -166,6 +168,7 @@ def test_policy_exception_becomes_policy_error() -> None:
         def reset(self) -> None: ...
         def act(self, obs):
             raise ZeroDivisionError("bad")
+
         diagnostics = PolicyDiagnostics()
 
     with pytest.raises(PolicyError, match="ZeroDivisionError"):
@@ -176,13 +179,28 @@ def test_live_view_shows_position_distances_compute_latency_and_loss() -> None:
     stream = io.StringIO()
     view = LiveView(stream=stream, rate_hz=1000.0)
     state = hover_state((0.1, 0.2, 0.5))
-    view.update(TickRecord(
-        t_s=1.0, phase="policy", state=state, setpoint=(1.0, 2.0, 0.0, 41000),
-        obstacle_m=np.zeros(3), dist_target_m=1.23, dist_obstacle_m=0.45, compute_ms=1.5,
-        latency_ms=15.0, packet_loss=0.2,
-    ))
+    view.update(
+        TickRecord(
+            t_s=1.0,
+            phase="policy",
+            state=state,
+            setpoint=(1.0, 2.0, 0.0, 41000),
+            obstacle_m=np.zeros(3),
+            dist_target_m=1.23,
+            dist_obstacle_m=0.45,
+            compute_ms=1.5,
+            latency_ms=15.0,
+            packet_loss=0.2,
+        )
+    )
     view.close()
     line = stream.getvalue()
-    for text in ("+0.10", "target 1.23m", "obstacle 0.45m", "compute   1.5ms",
-                 "latency  15.0ms", "loss  20%"):
+    for text in (
+        "+0.10",
+        "target 1.23m",
+        "obstacle 0.45m",
+        "compute   1.5ms",
+        "latency  15.0ms",
+        "loss  20%",
+    ):
         assert text in line, line

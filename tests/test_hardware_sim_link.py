@@ -80,12 +80,19 @@ def test_flying_through_the_wire_conversions_is_the_env_attitude_mode() -> None:
         link.place(hover_state(env.unwrapped.scenario.start_m))
         t0 = link.now()
         for k in range(60):
-            action = np.array([0.3 * math.sin(0.2 * k), 0.2 * math.cos(0.15 * k),
-                               0.2 * math.sin(0.1 * k), -0.05 + 0.05 * math.sin(0.3 * k)],
-                              dtype=np.float32)
+            action = np.array(
+                [
+                    0.3 * math.sin(0.2 * k),
+                    0.2 * math.cos(0.15 * k),
+                    0.2 * math.sin(0.1 * k),
+                    -0.05 + 0.05 * math.sin(0.3 * k),
+                ],
+                dtype=np.float32,
+            )
             cmd = action_to_attitude(action, DEFAULT_PARAMS)
-            link.send_setpoint(attitude_to_setpoint(
-                cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rate_radps, cmd.thrust_n))
+            link.send_setpoint(
+                attitude_to_setpoint(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rate_radps, cmd.thrust_n)
+            )
             link.sleep_until(t0 + 0.02 * (k + 1))
             obs, *_ = env.step(action)
         np.testing.assert_allclose(link.true_state()[:3], obs[:3], atol=1e-5)
@@ -207,8 +214,11 @@ def test_fault_plans_are_named_and_unknown_names_listed() -> None:
 
 def test_every_fault_ends_landed_or_stopped_without_geofence_breach() -> None:
     results = run_fault_campaign(
-        GoToPolicy(), SCENARIO, FAULT_NAMES, seeds=[0, 1], flight_config=FlightConfig(
-            threaded_policy=False, policy_timeout_s=8.0)
+        GoToPolicy(),
+        SCENARIO,
+        FAULT_NAMES,
+        seeds=[0, 1],
+        flight_config=FlightConfig(threaded_policy=False, policy_timeout_s=8.0),
     )
     table = summary_table(results)
     assert all(r.safe for r in results), table

@@ -44,7 +44,8 @@ def test_policy_benchmark_reports_its_keys_from_one_run(student_zip: Path, tmp_p
     assert set(saved["mpc_ms"]) >= {"median", "p99"}
     assert "median" in saved["ipopt_seed_ms"]
     assert saved["speedup_vs_mpc"] == pytest.approx(
-        1e3 * saved["mpc_ms"]["median"] / saved["student_us"]["median"])
+        1e3 * saved["mpc_ms"]["median"] / saved["student_us"]["median"]
+    )
     assert saved["speedup_vs_ipopt_seed"] > saved["speedup_vs_mpc"] > 1.0
     assert saved["mpc_ms"]["calls"] == 15 and saved["ipopt_seed_ms"]["calls"] == 2
 

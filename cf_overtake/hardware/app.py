@@ -105,8 +105,10 @@ def parse_faults(text: str) -> tuple[str, ...]:
     """``"all"`` or a comma-separated list of fault names."""
     from cf_overtake.hardware.faults import FAULT_NAMES
 
-    names = FAULT_NAMES if text.strip() == "all" else tuple(
-        part.strip() for part in text.split(",") if part.strip()
+    names = (
+        FAULT_NAMES
+        if text.strip() == "all"
+        else tuple(part.strip() for part in text.split(",") if part.strip())
     )
     unknown = [n for n in names if n not in FAULT_NAMES]
     if unknown:
@@ -123,8 +125,12 @@ def _check(args: FlyArgs) -> None:
         raise ValueError("--fast only makes sense with --sim")
     if args.faults and not args.sim:
         raise ValueError("fault injection runs in simulation: add --sim")
-    sim_only = (args.packet_loss, args.link_drop_at_s, args.latency_spike_at_s,
-                args.freeze_estimator_at_s)
+    sim_only = (
+        args.packet_loss,
+        args.link_drop_at_s,
+        args.latency_spike_at_s,
+        args.freeze_estimator_at_s,
+    )
     if not args.sim and any(v not in (None, 0.0) for v in sim_only):
         raise ValueError("the fault options simulate the radio: add --sim")
 
@@ -180,8 +186,9 @@ def _flight_config(args: FlyArgs) -> FlightConfig:
 def _sim_config(args: FlyArgs, realtime: bool) -> Any:
     from cf_overtake.hardware.sim_link import FaultPlan, RadioModel, SimLinkConfig
 
-    radio = RadioModel(uplink_latency_s=args.uplink_ms / 1e3,
-                       downlink_latency_s=args.downlink_ms / 1e3)
+    radio = RadioModel(
+        uplink_latency_s=args.uplink_ms / 1e3, downlink_latency_s=args.downlink_ms / 1e3
+    )
     faults = FaultPlan(
         link_drop_at_s=args.link_drop_at_s,
         packet_loss=args.packet_loss,

@@ -210,7 +210,7 @@ class CflibLink(Link):
         except Exception as exc:
             self._failure = str(exc)
         if not self._connected.wait(self._connect_timeout_s) or self._failure:
-            reason = (self._failure or f"no answer within {self._connect_timeout_s:.0f} s")
+            reason = self._failure or f"no answer within {self._connect_timeout_s:.0f} s"
             self._safe_close_link()
             raise LinkConnectionError(
                 f"could not connect to {self.uri}: {reason.strip().splitlines()[0]}. "

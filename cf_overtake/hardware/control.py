@@ -105,11 +105,13 @@ def _euler_rates(roll: float, pitch: float, rates: np.ndarray) -> np.ndarray:
     """Z-Y-X Euler angle rates (roll, pitch, yaw)_dot of body rates (p, q, r) (rad/s)."""
     p, q, r = (float(v) for v in rates)
     sr, cr = math.sin(roll), math.cos(roll)
-    return np.array([
-        p + (q * sr + r * cr) * math.tan(pitch),
-        q * cr - r * sr,
-        (q * sr + r * cr) / math.cos(pitch),
-    ])
+    return np.array(
+        [
+            p + (q * sr + r * cr) * math.tan(pitch),
+            q * cr - r * sr,
+            (q * sr + r * cr) / math.cos(pitch),
+        ]
+    )
 
 
 def predict_attitude_command(

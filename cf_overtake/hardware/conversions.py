@@ -241,6 +241,6 @@ def decode_state_estimate(data: Mapping[str, int]) -> np.ndarray:
 
 def log_block_size_bytes(variables: tuple[tuple[str, str], ...]) -> int:
     """Payload size of a log block of (name, type) variables (bytes); at most LogConfig.MAX_LEN."""
-    return sum(LogTocElement.get_size_from_id(LogTocElement.get_id_from_cstring(t))
-               for _, t in variables)
-
+    return sum(
+        LogTocElement.get_size_from_id(LogTocElement.get_id_from_cstring(t)) for _, t in variables
+    )

@@ -119,8 +119,10 @@ class FaultCaseResult:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able (nan -> None)."""
-        return {k: (None if isinstance(v, float) and math.isnan(v) else v)
-                for k, v in asdict(self).items()}
+        return {
+            k: (None if isinstance(v, float) and math.isnan(v) else v)
+            for k, v in asdict(self).items()
+        }
 
 
 def _ended(link: SimLink, outcome: Outcome, ground_z: float) -> str:
@@ -220,6 +222,8 @@ def summary_table(results: list[FaultCaseResult]) -> str:
         )
     total = len(results)
     lines.append("-" * len(header))
-    lines.append(f"{sum(r.safe for r in results)}/{total} cases ended safely "
-                 "(breach: while the host flew; after: once the firmware's watchdog flew)")
+    lines.append(
+        f"{sum(r.safe for r in results)}/{total} cases ended safely "
+        "(breach: while the host flew; after: once the firmware's watchdog flew)"
+    )
     return "\n".join(lines)

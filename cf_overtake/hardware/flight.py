@@ -271,7 +271,10 @@ class _Flight:
 
     def to_setpoint(self, target: AttitudeCommand) -> AttitudeSetpoint:
         return attitude_to_setpoint(
-            target.roll_rad, target.pitch_rad, target.yaw_rate_radps, target.thrust_n,
+            target.roll_rad,
+            target.pitch_rad,
+            target.yaw_rate_radps,
+            target.thrust_n,
             self.firmware,
         )
 
@@ -313,8 +316,9 @@ class _Flight:
                 window.append((now, estimate.state[:3].copy()))
                 window = [(t, p) for t, p in window if t >= now - cfg.settle_window_s]
                 span = np.ptp(np.array([p for _, p in window]), axis=0)
-                settled = (now - start >= cfg.settle_window_s
-                           and bool(np.all(span < cfg.estimate_settle_m)))
+                settled = now - start >= cfg.settle_window_s and bool(
+                    np.all(span < cfg.estimate_settle_m)
+                )
                 if settled and self.link.battery_voltage() is not None:
                     return estimate
             if now - start > cfg.first_estimate_timeout_s or self.link.link_lost:
@@ -488,12 +492,17 @@ class _Flight:
     def _retry_liftoff(self, t_rel: float) -> None:
         """Still on the floor: the arming request or the unlock was lost; send both again."""
         if self.liftoff_attempts >= self.config.liftoff_attempts:
-            self.enter(Phase.LAND, t_rel, f"no lift-off after {self.liftoff_attempts} attempts "
-                       "(arming or thrust unlock lost? propellers? battery?)")
+            self.enter(
+                Phase.LAND,
+                t_rel,
+                f"no lift-off after {self.liftoff_attempts} attempts "
+                "(arming or thrust unlock lost? propellers? battery?)",
+            )
             return None
         self.liftoff_attempts += 1
-        logger.warning("no lift-off: arming and unlocking again (attempt %d)",
-                       self.liftoff_attempts)
+        logger.warning(
+            "no lift-off: arming and unlocking again (attempt %d)", self.liftoff_attempts
+        )
         self.link.arm()
         self.link.send_setpoint(ZERO_SETPOINT)
         self.phase_t0 = t_rel
@@ -618,8 +627,11 @@ class _Flight:
             t_rel = self.now_rel()
             estimate = self.link.latest_estimate()
             verdict = self.supervisor.check(
-                self.link.now(), estimate, link_lost=self.link.link_lost,
-                vbat_v=self.link.battery_voltage(), check_floor=False,
+                self.link.now(),
+                estimate,
+                link_lost=self.link.link_lost,
+                vbat_v=self.link.battery_voltage(),
+                check_floor=False,
             )
             if verdict.action == SafetyAction.LINK_LOST:
                 self.result.outcome, self.result.reason = Outcome.LINK_LOST, verdict.reason
@@ -674,8 +686,11 @@ class _Flight:
                 r.min_obstacle_distance_m = float(columns["dist_obstacle_m"][policy].min())
                 r.final_distance_to_target_m = float(columns["dist_target_m"][policy][-1])
         self.log.metadata.update(
-            outcome=str(r.outcome), reason=r.reason, scenario=self.scenario.name,
-            control=self.config.control, target_m=",".join(f"{v:.4f}" for v in self.target),
+            outcome=str(r.outcome),
+            reason=r.reason,
+            scenario=self.scenario.name,
+            control=self.config.control,
+            target_m=",".join(f"{v:.4f}" for v in self.target),
         )
 
 

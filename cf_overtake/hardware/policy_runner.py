@@ -138,7 +138,8 @@ class PolicyRunner:
         self._threaded = threaded
         self._pool = (
             concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="policy")
-            if threaded else None
+            if threaded
+            else None
         )
         self._pending: tuple[int, concurrent.futures.Future] | None = None
         self._plan: _Plan | None = None
@@ -167,8 +168,12 @@ class PolicyRunner:
 
     def _from_plan(self, offset: int) -> AttitudeCommand | None:
         plan = self._plan
-        if (plan is None or plan.states is None or plan.controls_rpm is None
-                or self.plan_lookahead_steps <= 0):
+        if (
+            plan is None
+            or plan.states is None
+            or plan.controls_rpm is None
+            or self.plan_lookahead_steps <= 0
+        ):
             return None
         return plan_attitude_command(
             plan.states, plan.controls_rpm, offset, self.plan_lookahead_steps, self.params
@@ -219,8 +224,9 @@ class PolicyRunner:
             self._pending = None
             raise PolicyError(f"the policy raised {type(exc).__name__}: {exc}") from exc
 
-    def _fresh(self, action: np.ndarray, state: np.ndarray, compute_ms: float,
-               status: str) -> PolicyStep:
+    def _fresh(
+        self, action: np.ndarray, state: np.ndarray, compute_ms: float, status: str
+    ) -> PolicyStep:
         target = None
         if self.control is ControlMode.ROTOR_SPEEDS:
             target = self._from_plan(0)

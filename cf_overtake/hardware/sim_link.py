@@ -343,8 +343,10 @@ class SimLink(Link):
         if d.qpos[2] < self._ground_z:
             self.touchdown_speed_mps = max(self.touchdown_speed_mps, float(-d.qvel[2]))
             d.qpos[2] = self._ground_z
-            yaw = math.atan2(2 * (d.qpos[3] * d.qpos[6] + d.qpos[4] * d.qpos[5]),
-                             1 - 2 * (d.qpos[5] ** 2 + d.qpos[6] ** 2))
+            yaw = math.atan2(
+                2 * (d.qpos[3] * d.qpos[6] + d.qpos[4] * d.qpos[5]),
+                1 - 2 * (d.qpos[5] ** 2 + d.qpos[6] ** 2),
+            )
             d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # rests level
             d.qvel[:] = 0.0
 

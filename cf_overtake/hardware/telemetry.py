@@ -93,9 +93,9 @@ class FlightLog:
         setpoints = np.array(
             [nan4 if r.setpoint is None else np.array(r.setpoint, float) for r in self.records]
         ).reshape(n, 4)
-        actions = np.array(
-            [nan4 if r.action is None else r.action for r in self.records]
-        ).reshape(n, 4)
+        actions = np.array([nan4 if r.action is None else r.action for r in self.records]).reshape(
+            n, 4
+        )
         obstacles = np.array([r.obstacle_m for r in self.records]).reshape(n, 3)
         for i, name in enumerate(_STATE_NAMES):
             out[f"state_{name}"] = states[:, i]
@@ -106,8 +106,14 @@ class FlightLog:
             out[f"action_{i}"] = actions[:, i]
         for i, axis in enumerate("xyz"):
             out[f"obstacle_{axis}"] = obstacles[:, i]
-        for name in ("dist_target_m", "dist_obstacle_m", "compute_ms", "estimate_age_ms",
-                     "latency_ms", "packet_loss"):
+        for name in (
+            "dist_target_m",
+            "dist_obstacle_m",
+            "compute_ms",
+            "estimate_age_ms",
+            "latency_ms",
+            "packet_loss",
+        ):
             out[name] = np.array([getattr(r, name) for r in self.records], dtype=float)
         out["overrun"] = np.array([r.overrun for r in self.records], dtype=bool)
         return out
@@ -145,8 +151,9 @@ class LiveView:
     :param enabled: draw at all.
     """
 
-    def __init__(self, stream: TextIO | None = None, rate_hz: float = 5.0,
-                 enabled: bool = True) -> None:
+    def __init__(
+        self, stream: TextIO | None = None, rate_hz: float = 5.0, enabled: bool = True
+    ) -> None:
         self._stream = stream or sys.stderr
         self._period_s = 1.0 / rate_hz
         self._last_s = -math.inf
@@ -163,8 +170,10 @@ class LiveView:
         self._last_s = now
         p = record.state[:3]
         safety = "" if record.safety == "continue" else record.safety
-        sp = "" if record.setpoint is None else "sp=({:+.1f},{:+.1f},{:+.0f},{})".format(
-            *record.setpoint
+        sp = (
+            ""
+            if record.setpoint is None
+            else "sp=({:+.1f},{:+.1f},{:+.0f},{})".format(*record.setpoint)
         )
         line = (
             f"t={record.t_s:6.2f}s {record.phase:<10} p=({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f})m "
@@ -207,8 +216,9 @@ def plot_flight(log: FlightLog, path: Path, title: str = "") -> Path:
     if np.any(np.isfinite(c["true_x"])):
         ax.plot(c["true_x"], c["true_y"], "--", label="true (sim)")
     ax.plot(c["obstacle_x"], c["obstacle_y"], "r:", label="obstacle path")
-    ax.plot(c["obstacle_x"][-1:], c["obstacle_y"][-1:], "ro", ms=8, mfc="none",
-            label="obstacle (end)")
+    ax.plot(
+        c["obstacle_x"][-1:], c["obstacle_y"][-1:], "ro", ms=8, mfc="none", label="obstacle (end)"
+    )
     target = log.metadata.get("target_m")
     if isinstance(target, str):
         tx, ty, _ = (float(v) for v in target.split(","))

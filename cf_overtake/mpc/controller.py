@@ -184,9 +184,13 @@ class MPC:
         shifted = obstacle + (radius - gap + 1e-3) * offset / gap
         true_radius = self.problem.params.safety_radius_m
         if gap < true_radius:
-            return shifted, SolveStatus.INSIDE_KEEPOUT, (
-                f"; {gap:.3f} m from the obstacle, inside the {true_radius:.3f} m keep-out "
-                "sphere: planning the way out"
+            return (
+                shifted,
+                SolveStatus.INSIDE_KEEPOUT,
+                (
+                    f"; {gap:.3f} m from the obstacle, inside the {true_radius:.3f} m keep-out "
+                    "sphere: planning the way out"
+                ),
             )
         return shifted, SolveStatus.OK, ""
 

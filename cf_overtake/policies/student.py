@@ -267,8 +267,9 @@ class StudentPolicy:
         action = self.network(x)
         if self.plan_steps:
             obs_copy, action_copy = x.copy(), action.copy()
-            self._diag = _LazyPlanDiagnostics(1e3 * (time.perf_counter() - t0),
-                                              lambda: self._plan(obs_copy, action_copy))
+            self._diag = _LazyPlanDiagnostics(
+                1e3 * (time.perf_counter() - t0), lambda: self._plan(obs_copy, action_copy)
+            )
         else:
             self._diag = PolicyDiagnostics(compute_ms=1e3 * (time.perf_counter() - t0))
         return action
