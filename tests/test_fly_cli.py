@@ -30,11 +30,29 @@ def _script():
     return module
 
 
-def test_without_a_radio_it_says_so_and_how_to_fly_in_sim_quickly_and_without_traceback() -> None:
+def _no_usb_radio(address: int | None = None) -> list:
+    """cflib's scan on a machine without a Crazyradio: prints, finds nothing."""
+    print("Cannot find a Crazyradio Dongle")
+    return []
+
+
+def test_without_a_radio_it_says_so_and_how_to_fly_in_sim_in_one_line(capsys) -> None:
+    # The USB scan is patched: nothing in the suite opens a real radio.
+    with patch("cflib.crtp.scan_interfaces", side_effect=_no_usb_radio) as scan:
+        assert app.main(FlyArgs(policy="mpc", live=False)) == 2
+    scan.assert_called_once()
+    err = capsys.readouterr().err
+    assert "No Crazyradio found" in err and "--sim" in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.hardware
+def test_without_a_radio_the_real_script_says_so_quickly_and_without_traceback() -> None:
     env = {k: v for k, v in os.environ.items() if k != "CFLIB_URI"}
     start = time.monotonic()
     done = subprocess.run(
-        [sys.executable, str(SCRIPT), "--policy", "mpc"],
+        [sys.executable, str(SCRIPT), "--policy", "mpc", "--dry-run"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -44,9 +62,7 @@ def test_without_a_radio_it_says_so_and_how_to_fly_in_sim_quickly_and_without_tr
     assert time.monotonic() - start < 30
     assert done.returncode == 2
     assert "No Crazyradio found" in done.stderr
-    assert "--sim" in done.stderr
     assert "Traceback" not in done.stderr + done.stdout
-    assert len(done.stderr.strip().splitlines()) == 1
 
 
 def test_uri_default_comes_from_cflib_uri() -> None:

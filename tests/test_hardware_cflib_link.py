@@ -274,6 +274,19 @@ def test_connection_failure_message_is_one_line() -> None:
 # ---------------------------------------------------------------------- no radio
 
 
+def test_no_radio_is_a_clear_error_pointing_to_sim() -> None:
+    def no_dongle(address: int | None = None) -> list:
+        print("Cannot find a Crazyradio Dongle")
+        return []
+
+    with (
+        patch("cflib.crtp.scan_interfaces", side_effect=no_dongle),
+        pytest.raises(NoRadioError, match="No Crazyradio found.*--sim"),
+    ):
+        find_crazyflies(URI, timeout_s=10.0)
+
+
+@pytest.mark.hardware
 def test_no_radio_on_this_machine_is_a_clear_error_pointing_to_sim() -> None:
     with pytest.raises(NoRadioError, match="--sim"):
         find_crazyflies(URI, timeout_s=10.0)
