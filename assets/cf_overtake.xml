@@ -4,7 +4,8 @@
   marker and a camera that frames the manoeuvre.
 
   Every physical number below is a placeholder: cf_overtake/envs/model.py overwrites
-  mass, inertia, rotor positions, actuator gains, gears and gravity from
+  mass, inertia, rotor positions, propeller and collision sizes, actuator gains, gears
+  and gravity from
   cf_overtake.params.CrazyflieParams when the model is loaded. Element names are
   mirrored in cf_overtake/envs/model.py (keep them in sync).
 
@@ -51,8 +52,10 @@
       <geom contype="0" conaffinity="0" group="2" mass="0"/>
     </default>
     <default class="collision">
-      <!-- One box per drone, spanning the propeller discs. -->
-      <geom type="box" size="0.055 0.055 0.012" contype="1" conaffinity="1" group="3"
+      <!-- One flat cylinder per drone, centred on its centre of mass: radius d + prop
+           radius (to the propeller tips), so the two touch only closer than 3d.
+           Both sizes are written from cf_overtake.params at load. -->
+      <geom type="cylinder" size="0.0685 0.005" contype="1" conaffinity="1" group="3"
             rgba="1 1 1 0" mass="0"/>
     </default>
     <default class="rotor">

@@ -21,7 +21,19 @@ __all__ = [
     "DEFAULT_FIRMWARE",
     "ROTOR_SIGNS_XY",
     "ROTOR_SPIN_Z",
+    "PROP_RADIUS_M",
+    "COLLISION_HALF_HEIGHT_M",
 ]
+
+PROP_RADIUS_M: float = 0.0225
+"""Propeller radius of the Crazyflie 2.1 (45 mm propellers) (m). A drone's extent from
+its centre is the arm plus this: d + 0.0225 = 0.0685 m, and two drones' propeller disks
+touch at 2 * 0.0685 = 0.137 m, just inside the keep-out 3d = 0.138 m."""
+
+COLLISION_HALF_HEIGHT_M: float = 0.005
+"""Half thickness of the flat collision cylinder of each drone (m). Small enough that the
+cylinder's bounding sphere, sqrt((d + prop)^2 + h^2) = 0.0687 m, stays within 1.5 d:
+two drones can then touch, in any attitude, only at a centre distance below 3d."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +102,12 @@ class CrazyflieParams:
     def safety_radius_m(self) -> float:
         """Minimum centre-to-centre distance to the obstacle drone, 3d (m)."""
         return self.safety_radius_arms * self.arm_m
+
+    @property
+    def extent_radius_m(self) -> float:
+        """Centre to propeller tip, d + PROP_RADIUS_M: the radius of the collision
+        cylinder (m)."""
+        return self.arm_m + PROP_RADIUS_M
 
     @property
     def rotor_offset_m(self) -> float:

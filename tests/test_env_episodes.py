@@ -44,17 +44,6 @@ def test_an_obstacle_flying_into_the_ego_is_a_collision() -> None:
     assert info["reward_collision"] == -100.0
 
 
-def test_touching_collision_boxes_are_a_collision_beyond_3d() -> None:
-    env = CfOvertakeEnv()
-    env.reset(seed=0, options={"obstacle_start_m": (0.110, 0.110, 0.5)})  # corners overlap
-    _, _, terminated, _, info = env.step(env.hover_action)
-    assert info["separation_m"] > P.safety_radius_m
-    assert terminated and info["collision"]
-    env.reset(seed=0, options={"obstacle_start_m": (0.112, 0.112, 0.5)})  # 1 mm apart
-    _, _, terminated, _, info = env.step(env.hover_action)
-    assert not terminated and not info["collision"]
-
-
 def test_leaving_the_position_bounds_ends_the_episode() -> None:
     env = CfOvertakeEnv()
     env.reset(seed=0, options={"start_m": (0.0, 0.0, 1.45), **FAR_OBSTACLE})

@@ -123,9 +123,10 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Episode End
     ### Termination
     1. Collision: centre distance to the other drone < 3d = `params.safety_radius_m`
-       (0.138 m), or MuJoCo's collision boxes of the two drones touch.
+       (0.138 m), or the drones' collision shapes touch (flat cylinders of radius
+       d + propeller radius = 0.0685 m, so they touch only inside 3d).
     2. Leaving the position bounds: |p_i| > 1.5 m for any axis.
-    3. Touching the floor (the collision box meets the floor plane, or z <= 0).
+    3. Touching the floor (the collision cylinder meets the floor plane, or z <= 0).
     4. Success (if `terminate_on_success`): within `success_radius_m` (5 cm) of the
        target at a speed below `success_speed_mps` (0.05 m/s) for `success_hold_s`
        (0.2 s) in a row; `info["is_success"]` is True on that step.

@@ -2,7 +2,7 @@
 
 Contacts are not simulated (the MJCF disables them: any contact ends the episode), so
 they are detected here, at the control rate, with MuJoCo's ``mj_geomDistance``
-between the collision boxes, and only when the bounding spheres overlap.
+between the collision cylinders, and only when their bounding spheres overlap.
 """
 
 from __future__ import annotations

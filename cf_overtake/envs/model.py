@@ -1,8 +1,8 @@
 """The MuJoCo model of the scene: loaded from the MJCF, numbers written from the params.
 
 The MJCF holds the look and the names; every physical number (mass, inertia, rotor
-positions, actuator gains and gears, gravity, time step, motor lag) is written here
-from :class:`~cf_overtake.params.CrazyflieParams`, so the scene cannot drift from
+positions, propeller and collision sizes, actuator gains and gears, gravity, time
+step, motor lag) is written here from :mod:`cf_overtake.params`, so the scene cannot drift from
 the CasADi model and domain randomisation can rewrite it between episodes.
 
 Actuator i is rotor Mi. Its control is ``ctrl = (Omega_i / U_max)^2`` in [0, 1]; its
@@ -25,7 +25,13 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cf_overtake.envs.assets import asset_path  # noqa: E402
-from cf_overtake.params import ROTOR_SIGNS_XY, ROTOR_SPIN_Z, CrazyflieParams  # noqa: E402
+from cf_overtake.params import (  # noqa: E402
+    COLLISION_HALF_HEIGHT_M,
+    PROP_RADIUS_M,
+    ROTOR_SIGNS_XY,
+    ROTOR_SPIN_Z,
+    CrazyflieParams,
+)
 
 __all__ = [
     "EGO_BODY",
@@ -70,9 +76,9 @@ class SceneIds:
     floor_geom: int
     actuators: tuple[int, ...]
     contact_check_distance_m: float
-    """Centre distance below which the two drones' collision boxes may touch (m)."""
+    """Centre distance below which the two drones' collision cylinders may touch (m)."""
     floor_check_height_m: float
-    """Ego height below which its collision box may touch the floor (m)."""
+    """Ego height below which its collision cylinder may touch the floor (m)."""
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> SceneIds:
@@ -101,17 +107,20 @@ class SceneIds:
 
 
 def _place_rotor_geometry(spec: mujoco.MjSpec, params: CrazyflieParams) -> None:
-    """Rotor sites, arms, motors, propellers and collision boxes at (±d/√2, ±d/√2)."""
+    """Rotor sites, arms, motors and propellers at (±d/√2, ±d/√2); the collision
+    cylinder of radius d + prop radius (the drone's real extent, propeller tips)."""
     r = params.rotor_offset_m
     for drone in _DRONES:
-        prop_radius = float(spec.geom(f"{drone}_prop1").size[0])
-        half = r + prop_radius
-        spec.geom(f"{drone}_collision").size = [half, half, spec.geom(f"{drone}_collision").size[2]]
+        collision = spec.geom(f"{drone}_collision")
+        collision.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+        collision.size = [params.extent_radius_m, COLLISION_HALF_HEIGHT_M, 0.0]
         for i, (sx, sy) in enumerate(ROTOR_SIGNS_XY, start=1):
             x, y = sx * r, sy * r
             spec.geom(f"{drone}_arm{i}").fromto = [0.0, 0.0, 0.0, x, y, 0.0]
             spec.geom(f"{drone}_motor{i}").pos = [x, y, _MOTOR_HEIGHT_M]
-            spec.geom(f"{drone}_prop{i}").pos = [x, y, _PROP_HEIGHT_M]
+            prop = spec.geom(f"{drone}_prop{i}")
+            prop.pos = [x, y, _PROP_HEIGHT_M]
+            prop.size = [PROP_RADIUS_M, prop.size[1], 0.0]
     for i, (sx, sy) in enumerate(ROTOR_SIGNS_XY, start=1):
         spec.site(f"rotor{i}").pos = [sx * r, sy * r, 0.0]
     spec.geom(KEEPOUT_GEOM).size = [params.safety_radius_m, 0.0, 0.0]
