@@ -19,6 +19,16 @@ Roll and pitch are intrinsic Z-Y-X Euler angles (:func:`cf_overtake.quaternion.t
 positive by the right-hand rule about body x (forward) and y (left): positive roll
 lowers the right side, positive pitch lowers the nose (and accelerates forward). The
 firmware's legacy pitch and yaw-rate signs are the hardware layer's business.
+
+The module also holds the other physical maps every layer shares, one function each
+(with its inverse, pinned by ``tests/test_physical_maps.py``):
+
+- :func:`action_to_rpm` / :func:`rpm_to_action`, and :func:`rpm_per_action_unit`;
+- :func:`thrust_to_motor_command` / :func:`motor_command_to_thrust`: collective thrust
+  (N) <-> the firmware's per-motor thrust command (docs/crazyflie.md §4), exact floats
+  (the wire's rounded, clipped integer is ``hardware.conversions.thrust_to_command``);
+- :func:`world_to_heading` / :func:`heading_to_world`: a horizontal world vector in the
+  yaw-rotated frame (forward, left), where pitch tilts along forward and roll along left.
 """
 
 from __future__ import annotations
@@ -29,7 +39,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from cf_overtake.params import CrazyflieParams
+from cf_overtake.params import DEFAULT_FIRMWARE, CrazyflieParams, FirmwareParams
 
 __all__ = [
     "ControlMode",
@@ -38,6 +48,11 @@ __all__ = [
     "MAX_YAW_RATE_RADPS",
     "action_to_rpm",
     "rpm_to_action",
+    "rpm_per_action_unit",
+    "thrust_to_motor_command",
+    "motor_command_to_thrust",
+    "world_to_heading",
+    "heading_to_world",
     "action_to_attitude",
     "attitude_to_action",
     "check_action",
@@ -108,13 +123,55 @@ def check_action(action: np.ndarray) -> np.ndarray:
 def action_to_rpm(action: np.ndarray, params: CrazyflieParams) -> np.ndarray:
     """Rotor speeds Omega_i = (a_i + 1) / 2 * U_max (RPM) (4,)."""
     a = _finite("rotor-speed action", np.asarray(action, dtype=np.float64))
-    return (a + 1.0) * (0.5 * params.rpm_max)
+    return (a + 1.0) * rpm_per_action_unit(params)
 
 
 def rpm_to_action(rpm: np.ndarray, params: CrazyflieParams) -> np.ndarray:
     """The inverse of :func:`action_to_rpm`: a_i = 2 Omega_i / U_max - 1 (float32, 4)."""
     omega = _finite("rotor speeds", np.asarray(rpm, dtype=np.float64))
     return (2.0 * omega / params.rpm_max - 1.0).astype(np.float32)
+
+
+def rpm_per_action_unit(params: CrazyflieParams) -> float:
+    """Rotor speed per unit of the rotor-speed action, U_max / 2 (RPM): turns an action
+    difference (e.g. an RMS action error) into RPM."""
+    return 0.5 * params.rpm_max
+
+
+def thrust_to_motor_command(thrust_n: float, firmware: FirmwareParams = DEFAULT_FIRMWARE) -> float:
+    """The firmware's per-motor thrust command (-, float, not rounded or clipped) that
+    makes a collective thrust (N): cmd = T / (4 motor_thrust_max_n) * thrust_cmd_max.
+
+    The legacy power distribution gives each motor the collective command plus its share
+    of the attitude outputs, and the motor driver makes ``cmd / thrust_cmd_max *
+    motor_thrust_max_n`` newtons per motor (docs/crazyflie.md §4).
+    """
+    return thrust_n * firmware.thrust_cmd_max / (4.0 * firmware.motor_thrust_max_n)
+
+
+def motor_command_to_thrust(
+    command: float | np.ndarray, firmware: FirmwareParams = DEFAULT_FIRMWARE
+) -> float | np.ndarray:
+    """The inverse of :func:`thrust_to_motor_command`: the collective thrust (N) of four
+    motors at ``command``; per motor, divide by 4 (no dead band or clipping here)."""
+    return 4.0 * firmware.motor_thrust_max_n * command / firmware.thrust_cmd_max
+
+
+def world_to_heading(x_world: float, y_world: float, yaw_rad: float) -> tuple[float, float]:
+    """A horizontal world vector in the yaw-rotated frame: (forward, left).
+
+    Pitch (positive nose down) tilts the thrust towards +forward and roll (positive
+    right side down) towards -left, so a horizontal acceleration a maps to pitch ~
+    forward(a) / g and roll ~ -left(a) / g.
+    """
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * x_world + s * y_world, -s * x_world + c * y_world
+
+
+def heading_to_world(forward: float, left: float, yaw_rad: float) -> tuple[float, float]:
+    """The inverse of :func:`world_to_heading`: (x, y) in the world frame."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * forward - s * left, s * forward + c * left
 
 
 def action_to_attitude(action: np.ndarray, params: CrazyflieParams) -> AttitudeCommand:

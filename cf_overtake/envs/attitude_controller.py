@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from cf_overtake import quaternion as quat
-from cf_overtake.envs.actions import AttitudeCommand
+from cf_overtake.envs.actions import AttitudeCommand, thrust_to_motor_command
 from cf_overtake.params import (
     DEFAULT_FIRMWARE,
     ROTOR_SIGNS_XY,
@@ -165,7 +165,7 @@ class AttitudeController:
 
     def thrust_to_command(self, thrust_n: float) -> float:
         """Per-motor command (firmware units) of a collective thrust (N)."""
-        return 0.25 * thrust_n / self._newton_per_cmd
+        return thrust_to_motor_command(thrust_n, self.firmware)
 
     def rotor_speeds(
         self, command: AttitudeCommand, quaternion: np.ndarray, body_rates_radps: np.ndarray

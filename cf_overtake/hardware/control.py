@@ -18,7 +18,7 @@ import numpy as np
 
 from cf_overtake import quaternion as quat
 from cf_overtake.dynamics import QUAT, RATE, VEL
-from cf_overtake.envs.actions import AttitudeCommand
+from cf_overtake.envs.actions import AttitudeCommand, world_to_heading
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["HoverController", "predict_attitude_command", "plan_attitude_command", "level_hover"]
@@ -43,7 +43,11 @@ class HoverController:
     :param max_tilt_rad: tilt limit (rad).
     :param max_accel_mps2: limit on each component of the wanted acceleration (m/s^2).
     :param yaw_gain_per_s: yaw-rate command per rad of yaw error (1/s); yaw held at 0.
-    :param integral_limit_m_s: limit of each integral component (m s).
+    :param integral_limit_m_s: limit of each integral component (m s). Vertically it
+        is sized for a thrust or mass error of 25 % of the weight: ki_z x limit_z =
+        1.5 x 1.65 = 2.5 m/s^2 = 0.25 g (a deck, a heavier battery, weaker motors;
+        0.3 m s, 0.45 m/s^2, left a 10 % heavier drone 8.5 cm low for ever).
+        Horizontally 0.3 m s is plenty (a tilt bias of 1 deg needs 0.17 m/s^2).
     """
 
     params: CrazyflieParams = DEFAULT_PARAMS
@@ -53,7 +57,7 @@ class HoverController:
     max_tilt_rad: float = math.radians(15.0)
     max_accel_mps2: float = 3.0
     yaw_gain_per_s: float = 1.0
-    integral_limit_m_s: float = 0.3
+    integral_limit_m_s: tuple[float, float, float] = (0.3, 0.3, 1.65)
 
     def __post_init__(self) -> None:
         self._integral = np.zeros(3)
@@ -61,6 +65,13 @@ class HoverController:
     def reset(self) -> None:
         """Forget the integral."""
         self._integral = np.zeros(3)
+
+    def hover_thrust_n(self) -> float:
+        """The thrust (N) that holds this drone level in a hover, as the integral has
+        learnt it: m (g + ki_z int_z). At rest at the reference the integral is exactly
+        the drone's missing (or surplus) thrust; the nominal weight before any flight."""
+        g = self.params.gravity_mps2
+        return self.params.mass_kg * (g + self.ki_per_s3[2] * float(self._integral[2]))
 
     def command(
         self,
@@ -76,7 +87,7 @@ class HoverController:
         velocity_world = rotation @ state[VEL]
         error = np.asarray(position_ref_m, dtype=float) - state[:3]
         v_ref = np.zeros(3) if velocity_ref_mps is None else np.asarray(velocity_ref_mps)
-        lim = self.integral_limit_m_s
+        lim = np.asarray(self.integral_limit_m_s)
         self._integral = np.clip(self._integral + error * dt_s, -lim, lim)
         accel = (
             (np.zeros(3) if accel_ref_mps2 is None else np.asarray(accel_ref_mps2))
@@ -88,9 +99,7 @@ class HoverController:
         g = self.params.gravity_mps2
         accel[2] = max(accel[2], -0.7 * g)  # never ask for free fall
         yaw = float(quat.to_euler(q)[2])
-        c, s = math.cos(yaw), math.sin(yaw)
-        ax_heading = c * accel[0] + s * accel[1]  # in the yaw-rotated frame
-        ay_heading = -s * accel[0] + c * accel[1]
+        ax_heading, ay_heading = world_to_heading(accel[0], accel[1], yaw)
         vertical = g + accel[2]
         # Body z in world for R = Rz Ry Rx: (sin(pitch) cos(roll), -sin(roll), cos cos).
         pitch = math.atan2(ax_heading, vertical)

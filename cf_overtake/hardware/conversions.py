@@ -42,6 +42,7 @@ from cflib.crazyflie.log import LogTocElement
 from cflib.utils.encoding import compress_quaternion, decompress_quaternion
 
 from cf_overtake import quaternion as quat
+from cf_overtake.envs.actions import motor_command_to_thrust, thrust_to_motor_command
 from cf_overtake.params import DEFAULT_FIRMWARE, FirmwareParams
 
 __all__ = [
@@ -123,7 +124,7 @@ def thrust_to_command(thrust_n: float, firmware: FirmwareParams = DEFAULT_FIRMWA
     """
     if not math.isfinite(thrust_n):
         raise ValueError(f"thrust must be a finite number of newtons, got {thrust_n!r}")
-    cmd = thrust_n / (4.0 * firmware.motor_thrust_max_n) * firmware.thrust_cmd_max
+    cmd = thrust_to_motor_command(thrust_n, firmware)
     return int(min(max(round(cmd), 0), firmware.thrust_cmd_clip))
 
 
@@ -138,7 +139,7 @@ def command_to_thrust(thrust_cmd: int, firmware: FirmwareParams = DEFAULT_FIRMWA
     if cmd < firmware.thrust_cmd_min_active:
         return 0.0
     cmd = min(cmd, firmware.thrust_cmd_clip)
-    return 4.0 * firmware.motor_thrust_max_n * cmd / firmware.thrust_cmd_max
+    return float(motor_command_to_thrust(cmd, firmware))
 
 
 def attitude_to_setpoint(

@@ -40,7 +40,7 @@ import numpy as np
 
 from cf_overtake import quaternion as quat
 from cf_overtake.dynamics import QUAT, rk4_step
-from cf_overtake.envs.actions import ControlMode, rpm_to_action
+from cf_overtake.envs.actions import ControlMode, action_to_rpm, rpm_to_action
 from cf_overtake.envs.observation import build_observation, split_observation
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
 from cf_overtake.policies.iterated_mpc import reset_solver_memory
@@ -71,8 +71,7 @@ def record_applied_action(expert: Any, action: np.ndarray) -> None:
     sent = getattr(expert, "_sent", None)
     if sent is None or env is None or env.control is not ControlMode.ROTOR_SPEEDS:
         return
-    a = np.asarray(action, dtype=np.float64)
-    sent[-1] = (a + 1.0) * (0.5 * env.params.rpm_max)
+    sent[-1] = action_to_rpm(action, env.params)
 
 
 def predict_positions(
@@ -144,7 +143,7 @@ class SafetyFilter:
         self._floor = self.bound_margin_m
         self._max_speed = envelope_factor * params.velocity_bound_mps
         self._max_rate = envelope_factor * params.rate_bound_radps
-        self._rpm_scale = 0.5 * params.rpm_max
+        self._params = params
         self._step = rk4_step(params, self.env.control_dt_s, with_disturbance=True)
         self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
         self._hover_action = rpm_to_action(np.full(4, params.hover_rpm), params)
@@ -235,7 +234,7 @@ class SafetyFilter:
         min_sep = math.inf
         for k in range(1, self._n_pending + self.horizon_steps + 1):
             a = queue.popleft()
-            x = np.asarray(self._step(x, (a + 1.0) * self._rpm_scale, d)).ravel()
+            x = np.asarray(self._step(x, action_to_rpm(a, self._params), d)).ravel()
             p = x[0:3]
             sep = float(np.linalg.norm(p - (p_obst + v_obst * (k * dt))))
             min_sep = min(min_sep, sep)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cf_overtake.envs.actions import ControlMode
+from cf_overtake.envs.actions import ControlMode, action_to_rpm
 from cf_overtake.envs.observation import OBS_SIZE
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
@@ -287,12 +287,12 @@ class StudentPolicy:
         x = parts["ego_state"]
         x[3:7] = quat.normalize(x[3:7])
         target, o_pos, o_vel = parts["target"], parts["obstacle_pos"], parts["obstacle_vel"]
-        scale, dt = 0.5 * self.params.rpm_max, self.control_dt_s
+        dt = self.control_dt_s
         queue = [parts["prev_action"]] * self.action_delay_steps + [action]
         states, controls, pending, k = [], [], self.action_delay_steps, 0
         while len(controls) < self.plan_steps:
             a = queue.pop(0)
-            u = (np.asarray(a, dtype=float) + 1.0) * scale
+            u = action_to_rpm(a, self.params)
             if pending:
                 pending -= 1
             else:
