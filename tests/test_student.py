@@ -45,10 +45,11 @@ def saved_student(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from cf_overtake.policies.canonical import canonical_features_batch
     from cf_overtake.policies.student_network import normalizer_stats, student_policy_kwargs
 
     obs = _observations()
-    mean, std = normalizer_stats(obs, 0.05)
+    mean, std = normalizer_stats(canonical_features_batch(obs), 0.05)
     env = DummyVecEnv([lambda: gym.make("CfOvertake-v0")])
     torch.manual_seed(0)
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", seed=0,

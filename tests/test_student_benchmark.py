@@ -12,7 +12,7 @@ import torch
 
 import cf_overtake  # noqa: F401  (registers the env)
 from cf_overtake.benchmark_policy import run_policy_benchmark, time_policy
-from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.policies.canonical import CANONICAL_SIZE
 
 torch.set_num_threads(1)  # FACTS.md §4
 REPO = Path(__file__).resolve().parents[1]
@@ -26,7 +26,7 @@ def student_zip(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from cf_overtake.policies.student_network import student_policy_kwargs
 
     env = DummyVecEnv([lambda: gym.make("CfOvertake-v0")])
-    kwargs = student_policy_kwargs([0.0] * OBS_SIZE, [1.0] * OBS_SIZE, (16, 16))
+    kwargs = student_policy_kwargs([0.0] * CANONICAL_SIZE, [1.0] * CANONICAL_SIZE, (16, 16))
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", policy_kwargs=kwargs)
     path = tmp_path_factory.mktemp("bench") / "student.zip"
     model.save(path)

@@ -20,6 +20,35 @@ random     start, target and obstacle motion drawn from the seeded generator wit
            bounds, keeping >= 0.35 m between the obstacle's path and the start / target;
            the obstacle passes close to the straight path about when the ego gets there
 ========== ============================================================================
+
+Scenario families drawn anywhere in the flight box. Each draws a start S uniformly in
+:data:`FLIGHT_BOX_M` and a target T = S + L u, L ~ U(0.8, 1.6) m, u uniform on the
+sphere (any direction, any height), redrawn until T is in the box too. The obstacle's
+whole path stays in the box and >= 0.35 m (:data:`CLEARANCE_M`) from S and T. "Lateral
+offset" is a random direction at right angles to the path; t_ego(f) = f L / 0.3 m/s is
+about when the ego reaches the fraction f of the path.
+
+============== ========================================================================
+name           what happens
+============== ========================================================================
+blocking       the obstacle hovers on the straight path at a fraction f ~ U(0.3, 0.7)
+               of it (lateral offset U(0, 0.04) m): the ego must go round it
+overtake_any   a slower drone ahead: it starts U(0.35, 0.45) m ahead of S on the path
+               (offset U(0, 0.03) m) and flies towards T at U(0.05, 0.12) m/s, then
+               hovers on the path U(0.35, 0.6) m before T
+head_on        a drone flying down the path towards the ego: it starts U(0.35, 0.5) m
+               before T (offset U(0, 0.03) m), flies towards S at U(0.05, 0.12) m/s and
+               hovers U(0.35, 0.6) m before S
+crossing_any   the obstacle crosses the path at a fraction f ~ U(0.3, 0.7), at an angle
+               of 30-150 deg to it (its direction at most 30 deg from horizontal), at
+               U(0.06, 0.15) m/s, at t_ego(f) x U(0.7, 1.3), and hovers U(0.2, 0.4) m
+               beyond the path
+report_moved   ``seed``, ``overtake`` or ``crossing`` (equally likely), turned about the
+               vertical through its start by U(-180, 180) deg and moved to a uniformly
+               drawn start (kept where the whole geometry fits in the box)
+mixed          one of the five families above, equally likely (the scenario's ``name``
+               is the family drawn)
+============== ========================================================================
 """
 
 from __future__ import annotations
@@ -33,17 +62,44 @@ import numpy as np
 
 from cf_overtake.params import DEFAULT_PARAMS
 
-__all__ = ["Scenario", "SCENARIO_NAMES", "make_scenario", "scenario_field_names"]
+__all__ = [
+    "Scenario",
+    "SCENARIO_NAMES",
+    "FAMILY_NAMES",
+    "FLIGHT_BOX_M",
+    "CLEARANCE_M",
+    "make_scenario",
+    "scenario_field_names",
+]
 
 Vector3 = tuple[float, float, float]
 
-SCENARIO_NAMES: tuple[str, ...] = ("seed", "overtake", "crossing", "random")
+FAMILY_NAMES: tuple[str, ...] = (
+    "blocking",
+    "overtake_any",
+    "head_on",
+    "crossing_any",
+    "report_moved",
+)
+"""The scenario families drawn anywhere in the flight box (``mixed`` draws one of them)."""
+
+SCENARIO_NAMES: tuple[str, ...] = ("seed", "overtake", "crossing", "random", *FAMILY_NAMES, "mixed")
 """The named scenarios of :func:`make_scenario`."""
+
+FLIGHT_BOX_M: tuple[tuple[float, float], ...] = ((-1.3, 1.3), (-1.3, 1.3), (0.25, 1.35))
+"""Where the families draw start, target and the obstacle's path (x, y, z ranges, m):
+0.15-0.2 m inside the position bound |p_i| <= 1.5 m, so the ego has room to pass."""
+
+CLEARANCE_M = 0.35
+"""Least distance between the obstacle's path and the start / target in the drawn
+scenarios (m): the ego starts and ends clear of the keep-out (3d = 0.138 m)."""
 
 _BOUND_M = DEFAULT_PARAMS.position_bound_m
 _MIN_Z_M = 0.0
-_CLEARANCE_M = 0.35  # obstacle path <-> start / target in the random scenario (m)
+_CLEARANCE_M = CLEARANCE_M
 _EGO_CRUISE_MPS = 0.35  # rough ego speed along a diagonal under |v_i| <= 0.25 m/s (m/s)
+_FAMILY_CRUISE_MPS = 0.3  # the ego's typical speed along a path in any direction (m/s)
+_FAMILY_LENGTH_M = (0.8, 1.6)  # start-target distance of the families (m)
 _RANDOM_BOX_M = ((-1.2, 1.2), (-1.2, 1.2), (0.3, 1.3))
 
 
@@ -203,6 +259,145 @@ def _random(rng: np.random.Generator, max_tries: int = 1000) -> Scenario:
     raise RuntimeError(f"no random scenario found in {max_tries} draws (bounds too tight?)")
 
 
+# ---------------------------------------------------------------- families (module table)
+def _box() -> tuple[np.ndarray, np.ndarray]:
+    low, high = np.array(FLIGHT_BOX_M).T
+    return low, high
+
+
+def _in_box(*points: np.ndarray) -> bool:
+    low, high = _box()
+    return all(bool(np.all(p >= low) and np.all(p <= high)) for p in points)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / float(np.linalg.norm(v))
+
+
+def _perpendicular(rng: np.random.Generator, u: np.ndarray) -> np.ndarray:
+    """A random unit vector at right angles to the unit vector u."""
+    while True:
+        w = rng.normal(size=3)
+        w -= (w @ u) * u
+        if np.linalg.norm(w) > 1e-6:
+            return _unit(w)
+
+
+def _draw_path(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Start, target, unit direction and length of a random path inside the box."""
+    low, high = _box()
+    while True:
+        start = rng.uniform(low, high)
+        length = rng.uniform(*_FAMILY_LENGTH_M)
+        u = _unit(rng.normal(size=3))
+        target = start + length * u
+        if _in_box(target):
+            return start, target, u, float(length)
+
+
+def _clear_path(
+    start: np.ndarray, target: np.ndarray, obstacle_start: np.ndarray, obstacle_end: np.ndarray
+) -> bool:
+    """The obstacle's path is in the box and >= CLEARANCE_M from the start and the target."""
+    return (
+        _in_box(obstacle_start, obstacle_end)
+        and min(
+            _segment_distance(start, obstacle_start, obstacle_end),
+            _segment_distance(target, obstacle_start, obstacle_end),
+        )
+        >= CLEARANCE_M
+    )
+
+
+def _blocking(rng: np.random.Generator) -> Scenario | None:
+    start, target, u, length = _draw_path(rng)
+    point = start + rng.uniform(0.3, 0.7) * length * u
+    point += rng.uniform(0.0, 0.04) * _perpendicular(rng, u)
+    if not _clear_path(start, target, point, point):
+        return None
+    return Scenario(start, target, point, name="blocking")
+
+
+def _along_path(rng: np.random.Generator, name: str, towards_target: bool) -> Scenario | None:
+    """A drone on the path flying towards the target (overtake) or the start (head-on)."""
+    start, target, u, length = _draw_path(rng)
+    offset = rng.uniform(0.0, 0.03) * _perpendicular(rng, u)
+    first = rng.uniform(0.35, 0.45) if towards_target else rng.uniform(0.35, 0.5)
+    last = rng.uniform(0.35, 0.6)
+    travel = max(length - first - last, 0.0)
+    speed = rng.uniform(0.05, 0.12)
+    if towards_target:
+        origin, direction = start + first * u, u
+    else:
+        origin, direction = target - first * u, -u
+    obstacle_start = origin + offset
+    velocity = speed * direction
+    duration = travel / speed
+    if not _clear_path(start, target, obstacle_start, obstacle_start + velocity * duration):
+        return None
+    return Scenario(start, target, obstacle_start, velocity, duration, name=name)
+
+
+def _crossing_any(rng: np.random.Generator) -> Scenario | None:
+    start, target, u, length = _draw_path(rng)
+    fraction = rng.uniform(0.3, 0.7)
+    point = start + fraction * length * u
+    direction = _unit(rng.normal(size=3))
+    angle_to_path = math.degrees(math.acos(min(1.0, abs(float(direction @ u)))))
+    if angle_to_path < 30.0 or abs(direction[2]) > math.sin(math.radians(30.0)):
+        return None
+    speed = rng.uniform(0.06, 0.15)
+    crossing_time = fraction * length / _FAMILY_CRUISE_MPS * rng.uniform(0.7, 1.3)
+    overshoot = rng.uniform(0.2, 0.4)
+    obstacle_start = point - speed * crossing_time * direction
+    duration = crossing_time + overshoot / speed
+    obstacle_end = obstacle_start + speed * duration * direction
+    if not _clear_path(start, target, obstacle_start, obstacle_end):
+        return None
+    return Scenario(start, target, obstacle_start, speed * direction, duration, "crossing_any")
+
+
+def _turn_about_z(v: np.ndarray, angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array((c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]))
+
+
+def _report_moved(rng: np.random.Generator) -> Scenario | None:
+    base = (_seed, _overtake, _crossing)[int(rng.integers(3))]()
+    s0 = np.asarray(base.start_m)
+    angle = rng.uniform(-math.pi, math.pi)
+    low, high = _box()
+    start = rng.uniform(low, high)
+
+    def moved(p: Vector3) -> np.ndarray:
+        return start + _turn_about_z(np.asarray(p) - s0, angle)
+
+    target, obstacle_start = moved(base.target_m), moved(base.obstacle_start_m)
+    velocity = _turn_about_z(np.asarray(base.obstacle_velocity_mps), angle)
+    obstacle_end = obstacle_start + velocity * base.obstacle_duration_s
+    if not _in_box(target, obstacle_start, obstacle_end):
+        return None
+    return Scenario(
+        start, target, obstacle_start, velocity, base.obstacle_duration_s, "report_moved"
+    )
+
+
+def _family(name: str, rng: np.random.Generator, max_tries: int = 10_000) -> Scenario:
+    """A draw of the family ``name`` (module table), redrawn until its constraints hold."""
+    draw = {
+        "blocking": _blocking,
+        "overtake_any": lambda r: _along_path(r, "overtake_any", towards_target=True),
+        "head_on": lambda r: _along_path(r, "head_on", towards_target=False),
+        "crossing_any": _crossing_any,
+        "report_moved": _report_moved,
+    }[name]
+    for _ in range(max_tries):
+        scenario = draw(rng)
+        if scenario is not None:
+            return scenario
+    raise RuntimeError(f"no {name!r} scenario found in {max_tries} draws (box too small?)")
+
+
 def make_scenario(
     name: str,
     rng: np.random.Generator | None = None,
@@ -215,11 +410,13 @@ def make_scenario(
     :param name: one of :data:`SCENARIO_NAMES`.
     :param rng: generator for ``"random"`` and the jitter; a fresh unseeded one if None.
     :param jitter_m: the start is moved by a uniform draw in [-jitter_m, jitter_m] per
-        axis (m), for ``seed``, ``overtake`` and ``crossing`` (``random`` is random already).
+        axis (m), for ``seed``, ``overtake`` and ``crossing`` (the others are random
+        already).
     :param overrides: :class:`Scenario` fields to replace (``start_m``, ``target_m``,
         ``obstacle_start_m``, ``obstacle_velocity_mps``, ``obstacle_duration_s``), applied
         after the jitter.
-    :raises ValueError: unknown name or field, or a position out of bounds.
+    :raises ValueError: unknown name (the message lists the names) or field, or a
+        position out of bounds.
     """
     rng = np.random.default_rng() if rng is None else rng
     if not (math.isfinite(jitter_m) and jitter_m >= 0):
@@ -233,9 +430,13 @@ def make_scenario(
             scenario = _crossing()
         case "random":
             scenario = _random(rng)
+        case "mixed":
+            scenario = _family(FAMILY_NAMES[int(rng.integers(len(FAMILY_NAMES)))], rng)
+        case family if family in FAMILY_NAMES:
+            scenario = _family(family, rng)
         case _:
             raise ValueError(f"unknown scenario {name!r}; choose from {list(SCENARIO_NAMES)}")
-    if jitter_m > 0 and name != "random":
+    if jitter_m > 0 and name in ("seed", "overtake", "crossing"):
         jittered = np.asarray(scenario.start_m) + rng.uniform(-jitter_m, jitter_m, 3)
         scenario = replace(scenario, start_m=jittered)
     return scenario.with_overrides(**overrides) if overrides else scenario

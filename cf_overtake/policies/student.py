@@ -25,6 +25,11 @@ from cf_overtake.envs.actions import ControlMode, action_to_rpm
 from cf_overtake.envs.observation import OBS_SIZE
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
+from cf_overtake.policies.canonical import (
+    CANONICAL_SIZE,
+    canonical_features,
+    canonical_features_batch,
+)
 
 __all__ = ["StudentNetwork", "StudentPolicy", "load_student_policy", "STUDENT_META_KEY"]
 
@@ -36,24 +41,36 @@ _POLICY_OPTIONS = ("safety_filter", "filter_options", "plan_steps")
 _EXPERT_OPTIONS = ("obstacle_prediction", "compensate_delay", "disturbance_gain")
 
 
+FEATURE_SIZES = {"observation": OBS_SIZE, "canonical": CANONICAL_SIZE}
+"""Input sizes of the student's features: the raw observation, or its canonical frame."""
+
+
 @dataclass(frozen=True)
 class StudentNetwork:
-    """The actor: tanh MLP, linear head, clip to [-1, 1]; float32 NumPy.
+    """The actor: features, tanh MLP, linear head, clip to [-1, 1]; float32 NumPy.
 
     :param weights: (out, in) matrices, first to last; the first one already includes
-        the observation normalisation (``W / std``).
+        the feature normalisation (``W / std``).
     :param biases: matching biases; the first one includes ``- W mean / std``.
+    :param features: ``"canonical"``: the network reads the canonical features of the
+        observation (:mod:`cf_overtake.policies.canonical`); ``"observation"``: the
+        observation itself.
     """
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
+    features: str = "observation"
 
     def __post_init__(self) -> None:
         if len(self.weights) != len(self.biases) or len(self.weights) < 1:
             raise ValueError("need one bias per weight matrix, and at least one layer")
+        if self.features not in FEATURE_SIZES:
+            raise ValueError(
+                f"unknown student features {self.features!r}; choose from {list(FEATURE_SIZES)}"
+            )
         ws = tuple(np.ascontiguousarray(w, dtype=np.float32) for w in self.weights)
         bs = tuple(np.ascontiguousarray(b, dtype=np.float32).ravel() for b in self.biases)
-        n_in = OBS_SIZE
+        n_in = FEATURE_SIZES[self.features]
         for i, (w, b) in enumerate(zip(ws, bs, strict=True)):
             if w.ndim != 2 or w.shape[1] != n_in or b.shape != (w.shape[0],):
                 raise ValueError(
@@ -70,18 +87,27 @@ class StudentNetwork:
     @classmethod
     def from_sb3(cls, policy: Any) -> StudentNetwork:
         """The actor of an SB3 ``ActorCriticPolicy`` whose features extractor is
+        :class:`~cf_overtake.policies.student_network.CanonicalNormalizer` or
         :class:`~cf_overtake.policies.student_network.ObservationNormalizer` and whose
         hidden activations are tanh (what :mod:`cf_overtake.distill` builds)."""
         import torch
         from torch import nn
 
-        from cf_overtake.policies.student_network import ObservationNormalizer
+        from cf_overtake.policies.student_network import (
+            CanonicalNormalizer,
+            ObservationNormalizer,
+        )
 
         extractor = policy.pi_features_extractor
-        if not isinstance(extractor, ObservationNormalizer):
+        if isinstance(extractor, CanonicalNormalizer):
+            features = "canonical"
+        elif isinstance(extractor, ObservationNormalizer):
+            features = "observation"
+        else:
             raise ValueError(
-                f"the student's features extractor must be ObservationNormalizer, got "
-                f"{type(extractor).__name__}: train it with cf_overtake.distill"
+                f"the student's features extractor must be CanonicalNormalizer or "
+                f"ObservationNormalizer, got {type(extractor).__name__}: train it with "
+                "cf_overtake.distill"
             )
         linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
         others = [m for m in policy.mlp_extractor.policy_net if not isinstance(m, nn.Linear)]
@@ -96,7 +122,7 @@ class StudentNetwork:
         # (x - mean) * inv_std then W: fold into W' = W * inv_std, b' = b - W' mean.
         ws[0] = ws[0] * inv_std[None, :]
         bs[0] = bs[0] - ws[0] @ mean
-        return cls(tuple(ws), tuple(bs))
+        return cls(tuple(ws), tuple(bs), features)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Actions (float32, 4) of one observation (float32, 26); a new array every call.
@@ -106,6 +132,8 @@ class StudentNetwork:
         (``np.clip`` alone costs ~3 us; ``minimum`` + ``maximum`` ~1.4 us).
         """
         buffers = self._buffers  # type: ignore[attr-defined]
+        if self.features == "canonical":
+            obs = canonical_features(obs)
         if len(buffers) == 3:  # two hidden layers, unrolled (the default student)
             (w0, w1, w2), (b0, b1, b2), (h0, h1, out) = self.weights, self.biases, buffers
             np.matmul(w0, obs, out=h0)
@@ -130,6 +158,8 @@ class StudentNetwork:
     def batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions (n, 4) of observations (n, 26) (float32)."""
         x = np.asarray(obs, dtype=np.float32)
+        if self.features == "canonical":
+            x = canonical_features_batch(x)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = x @ w.T + b
@@ -141,14 +171,17 @@ class StudentNetwork:
         """Write the weights to an ``.npz`` file."""
         arrays = {f"w{i}": w for i, w in enumerate(self.weights)}
         arrays.update({f"b{i}": b for i, b in enumerate(self.biases)})
-        np.savez(path, **arrays)
+        np.savez(path, features=np.array(self.features), **arrays)
 
     @classmethod
     def load_npz(cls, path: str | Path) -> StudentNetwork:
         """The network written by :meth:`save_npz`."""
         with np.load(path) as z:
             n = sum(1 for k in z.files if k.startswith("w"))
-            return cls(tuple(z[f"w{i}"] for i in range(n)), tuple(z[f"b{i}"] for i in range(n)))
+            features = str(z["features"]) if "features" in z.files else "observation"
+            return cls(
+                tuple(z[f"w{i}"] for i in range(n)), tuple(z[f"b{i}"] for i in range(n)), features
+            )
 
     @property
     def n_parameters(self) -> int:

@@ -23,6 +23,8 @@ from torch import nn
 
 __all__ = [
     "ObservationNormalizer",
+    "CanonicalNormalizer",
+    "canonical_features_torch",
     "student_policy_kwargs",
     "mean_actions",
     "normalizer_stats",
@@ -60,6 +62,83 @@ class ObservationNormalizer(BaseFeaturesExtractor):
         return (observations.flatten(1) - self.mean) * self.inv_std
 
 
+def canonical_features_torch(obs: torch.Tensor) -> torch.Tensor:
+    """The canonical features (batch, 30) of observations (batch, 26): the torch twin of
+    :func:`cf_overtake.policies.canonical.canonical_features_batch` (a test pins them)."""
+    from cf_overtake.policies.canonical import BOUND_M, WALL_RANGE_M
+
+    o = obs.flatten(1)
+    p, t = o[:, 0:3], o[:, 3:6]
+    w, x, y, z = o[:, 6], o[:, 7], o[:, 8], o[:, 9]
+    bxx, bxy, bxz = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
+    bzx, bzy, bzz = 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
+    h = torch.hypot(bxx, bxy)
+    ok = h > 1e-9
+    safe_h = torch.where(ok, h, torch.ones_like(h))
+    c = torch.where(ok, bxx / safe_h, torch.ones_like(h))
+    s = torch.where(ok, bxy / safe_h, torch.zeros_like(h))
+
+    def turn(vx: torch.Tensor, vy: torch.Tensor, vz: torch.Tensor) -> list[torch.Tensor]:
+        return [c * vx + s * vy, c * vy - s * vx, vz]
+
+    walls = torch.stack(
+        [p[:, 2], BOUND_M - p[:, 2], BOUND_M - p[:, 0], BOUND_M + p[:, 0],
+         BOUND_M - p[:, 1], BOUND_M + p[:, 1]], dim=1,
+    ).clamp(0.0, WALL_RANGE_M)  # fmt: skip
+    columns = [
+        *turn(t[:, 0], t[:, 1], t[:, 2]),
+        *turn(bzx, bzy, bzz),
+        h,
+        bxz,
+    ]
+    head = torch.stack(columns, dim=1)
+    obstacle = torch.stack(
+        [*turn(o[:, 16], o[:, 17], o[:, 18]), *turn(o[:, 19], o[:, 20], o[:, 21])], dim=1
+    )
+    return torch.cat([head, o[:, 10:16], obstacle, o[:, 22:26], walls], dim=1)
+
+
+class CanonicalNormalizer(BaseFeaturesExtractor):
+    """Features = (canonical_features(obs) - mean) / std, mean and std fixed at construction.
+
+    The canonical frame (:mod:`cf_overtake.policies.canonical`) is computed from the
+    env's observation inside the policy, so ``PPO.load`` rebuilds the whole student and
+    the env's observation stays as it is.
+
+    :param observation_space: the env's observation ``Box`` (26,).
+    :param mean: per-feature mean of the training features (30,).
+    :param std: per-feature standard deviation (floored, > 0) (30,).
+    """
+
+    def __init__(
+        self, observation_space: gym.spaces.Box, mean: Sequence[float], std: Sequence[float]
+    ) -> None:
+        from cf_overtake.envs.observation import OBS_SIZE
+        from cf_overtake.policies.canonical import CANONICAL_SIZE
+
+        if int(np.prod(observation_space.shape)) != OBS_SIZE:
+            raise ValueError(
+                f"the canonical frame needs the CfOvertake-v0 observation ({OBS_SIZE},), "
+                f"got shape {observation_space.shape}"
+            )
+        super().__init__(observation_space, CANONICAL_SIZE)
+        m = torch.as_tensor(np.asarray(mean, dtype=np.float32).ravel())
+        s = torch.as_tensor(np.asarray(std, dtype=np.float32).ravel())
+        if m.shape != (CANONICAL_SIZE,) or s.shape != (CANONICAL_SIZE,):
+            raise ValueError(
+                f"mean and std must have {CANONICAL_SIZE} entries (the canonical features), "
+                f"got {tuple(m.shape)} and {tuple(s.shape)}"
+            )
+        if not bool(torch.all(s > 0)):
+            raise ValueError("std must be > 0 in every component (floor it before)")
+        self.register_buffer("mean", m)
+        self.register_buffer("inv_std", 1.0 / s)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """Normalised canonical features (batch, 30)."""
+        return (canonical_features_torch(observations) - self.mean) * self.inv_std
+
+
 def normalizer_stats(
     observations: np.ndarray, std_floor: np.ndarray | float
 ) -> tuple[list[float], list[float]]:
@@ -77,18 +156,26 @@ def student_policy_kwargs(
     std: Sequence[float],
     net_arch: Sequence[int] = (128, 128),
     log_std_init: float = -3.0,
+    features: str = "canonical",
 ) -> dict[str, Any]:
     """``policy_kwargs`` of the student for ``PPO("MlpPolicy", env, policy_kwargs=...)``.
 
+    :param mean: mean of the features (30 canonical, or 26 raw observation entries).
+    :param std: their floored standard deviation.
     :param net_arch: hidden layer widths of the actor (the critic gets the same).
+    :param features: ``"canonical"`` (:class:`CanonicalNormalizer`) or ``"observation"``
+        (:class:`ObservationNormalizer`, the raw observation).
     :param log_std_init: log of the Gaussian's std in action units (only PPO uses it;
         -3 is std 0.05, i.e. ~550 RPM of exploration).
     """
     layers = [int(n) for n in net_arch]
+    extractors = {"canonical": CanonicalNormalizer, "observation": ObservationNormalizer}
+    if features not in extractors:
+        raise ValueError(f"unknown student features {features!r}; choose from {list(extractors)}")
     return {
         "net_arch": {"pi": layers, "vf": list(layers)},
         "activation_fn": nn.Tanh,
-        "features_extractor_class": ObservationNormalizer,
+        "features_extractor_class": extractors[features],
         "features_extractor_kwargs": {"mean": list(mean), "std": list(std)},
         "log_std_init": float(log_std_init),
     }
