@@ -35,11 +35,15 @@ INFO_KEYS = {
 @pytest.mark.parametrize("control", ["rotor_speeds", "attitude"])
 def test_gymnasium_check_env_passes_with_render_check(control: str) -> None:
     from gymnasium.utils.env_checker import check_env
+    from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
     env = gym.make(ENV_ID, control=control, render_mode="rgb_array")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any checker warning is a failure
-        check_env(env.unwrapped)
+        # The render check would open a "human" window (tests/test_rendering_human.py
+        # checks that mode under a virtual display); rgb_array is checked here.
+        check_env(env.unwrapped, skip_render_check=True)
+        env_render_passive_checker(env.unwrapped)
     env.close()
 
 
@@ -155,7 +159,7 @@ def test_bad_configuration_raises_a_clear_error() -> None:
     with pytest.raises(ValueError, match="whole multiple"):
         CfOvertakeEnv(physics_dt_s=0.003)
     with pytest.raises(ValueError, match="rgb_array"):
-        CfOvertakeEnv(render_mode="human")
+        CfOvertakeEnv(render_mode="depth_array")
     with pytest.raises(ValueError, match="mass"):
         CfOvertakeEnv(randomize={"weight": 0.1})
     with pytest.raises(ValueError, match="control steps"):

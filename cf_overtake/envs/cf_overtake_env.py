@@ -20,6 +20,7 @@ from cf_overtake.envs.actions import (
     rpm_to_action,
 )
 from cf_overtake.envs.attitude_controller import AttitudeController
+from cf_overtake.envs.decorations import Decorations
 from cf_overtake.envs.events import EventDetector
 from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation, rotate_scalars
 from cf_overtake.envs.realism import (
@@ -28,6 +29,7 @@ from cf_overtake.envs.realism import (
     DomainRandomization,
     ObservationNoise,
 )
+from cf_overtake.envs.rendering import SceneView, camera_name
 from cf_overtake.envs.rewards import RewardConfig, reward_terms
 from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
@@ -172,8 +174,13 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
     | `success_bonus`           | float               | `100.0`            | see Rewards           |
     | `collision_penalty`       | float               | `100.0`            | see Rewards           |
     | `crash_penalty`           | float               | `100.0`            | see Rewards           |
-    | `render_mode`             | str or None         | `None`             | `"rgb_array"` or None |
-    | `width`, `height`         | int                 | `320`, `240`       | frame size (pixels)   |
+    | `render_mode`             | str or None         | `None`             | `"rgb_array"`,        |
+    |                           |                     |                    | `"human"` or None     |
+    | `width`, `height`         | int                 | `640`, `480`       | frame size (pixels)   |
+    | `camera`                  | str                 | `"chase"`          | `"chase"`, `"wide"`,  |
+    |                           |                     |                    | `"overview"`          |
+    | `decorations`             | bool or Decorations | `False`            | trail, target, plan   |
+    |                           |                     |                    | (`env.view`), text    |
 
     `env.unwrapped.scenario` and `env.unwrapped.time_s` expose the current scenario and
     time, so a privileged planner can predict the other drone's true motion.
@@ -182,7 +189,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
     def __init__(
         self,
@@ -206,9 +213,32 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         collision_penalty: float = 100.0,
         crash_penalty: float = 100.0,
         render_mode: str | None = None,
-        width: int = 320,
-        height: int = 240,
+        width: int = 640,
+        height: int = 480,
+        camera: str = "chase",
+        decorations: bool | Decorations = False,
     ) -> None:
+        self._config: dict[str, Any] = {
+            "scenario": scenario,
+            "control": _control_mode(control).value,
+            "physics_dt_s": physics_dt_s,
+            "control_dt_s": control_dt_s,
+            "motor_time_constant_s": motor_time_constant_s,
+            "action_delay_steps": action_delay_steps,
+            "observation_delay_steps": observation_delay_steps,
+            "obs_noise_std": obs_noise_std,
+            "randomize": randomize,
+            "start_jitter_m": start_jitter_m,
+            "params": params,
+            "firmware": firmware,
+            "success_radius_m": success_radius_m,
+            "success_speed_mps": success_speed_mps,
+            "success_hold_s": success_hold_s,
+            "terminate_on_success": terminate_on_success,
+            "success_bonus": success_bonus,
+            "collision_penalty": collision_penalty,
+            "crash_penalty": crash_penalty,
+        }
         self.control = _control_mode(control)
         self._rotor_mode = self.control is ControlMode.ROTOR_SPEEDS
         self.params = params
@@ -216,7 +246,8 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.physics_dt_s, self.control_dt_s = float(physics_dt_s), float(control_dt_s)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
-                f"render_mode {render_mode!r} not supported; use None or 'rgb_array' (offscreen)"
+                f"render_mode {render_mode!r} not supported; use None, 'rgb_array' "
+                "(offscreen) or 'human' (a window)"
             )
         if not (int(width) > 0 and int(height) > 0):
             raise ValueError(f"width and height must be positive pixels, got {width}x{height}")
@@ -270,7 +301,8 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             hover = AttitudeCommand(0.0, 0.0, 0.0, params.weight_n)
             hover_action = attitude_to_action(hover, params)
         self._hover_action = hover_action.astype(np.float64)
-        self._renderer: Any = None
+        self._camera, self._decorations = camera_name(camera), Decorations.coerce(decorations)
+        self._view: SceneView | None = None
 
         self.action_space = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
@@ -280,6 +312,13 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._prev_action = self._hover_action
 
     # ------------------------------------------------------------------ properties
+    @property
+    def config(self) -> dict[str, Any]:
+        """The keyword arguments this env was built with (rendering options excepted):
+        ``CfOvertakeEnv(**env.config)`` builds the same task, and
+        ``load_policy("mpc", env)`` reads its control mode, period and delays here."""
+        return dict(self._config)
+
     @property
     def scenario(self) -> Scenario:
         """The current episode's scenario."""
@@ -368,6 +407,8 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             "out_of_bounds": False,
             "floor_contact": False,
         }
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -410,23 +451,35 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             "floor_contact": ev.floor_contact,
             **terms,
         }
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, False, info
 
-    def render(self) -> np.ndarray | None:
-        """An RGB frame (height, width, 3) uint8 from the overview camera."""
+    @property
+    def view(self) -> SceneView:
+        """What renders the scene (:mod:`cf_overtake.envs.rendering`); ``view.show_plan``
+        sets the plan the decorations draw."""
+        if self._view is None:
+            self._view = SceneView(
+                self._model, self._ids, render_mode=self.render_mode or "rgb_array",
+                width=self.width, height=self.height, camera=self._camera,
+                decorations=self._decorations, keepout_radius_m=self.params.safety_radius_m,
+            )  # fmt: skip
+        return self._view
+
+    def render(self, camera: str | None = None) -> np.ndarray | None:
+        """An RGB frame (height, width, 3) uint8 from ``camera`` (default: the env's), or
+        None in ``human`` mode (drawn in a window, also after each reset and step)."""
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self._model, self.height, self.width)
         mujoco.mj_forward(self._model, self._data)  # mocap poses -> body poses
-        self._renderer.update_scene(self._data, camera=scene.CAMERA)
-        return self._renderer.render()
+        return self.view.render(self._data, self._scenario, camera)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        if self._view is not None:
+            self._view.close()
+            self._view = None
 
     # ------------------------------------------------------------------ physics
     def _actuate(self, action: np.ndarray) -> list[float]:
