@@ -166,13 +166,13 @@ def test_a_broken_solver_cache_gives_a_clear_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A cache folder marked built but without the compiled library: say what to do."""
-    from cf_overtake.mpc import acados_backend
+    from cf_overtake.mpc import acados_backend, acados_cache
     from cf_overtake.mpc.acados_env import AcadosUnavailableError
     from cf_overtake.mpc.problem import ProblemData
 
     monkeypatch.setenv("CF_OVERTAKE_CACHE", str(tmp_path))
     problem = ProblemData(MPCConfig(horizon=3), P)
-    folder = tmp_path / "acados" / acados_backend._problem_key(problem)
+    folder = tmp_path / "acados" / acados_cache.problem_key(problem)
     folder.mkdir(parents=True)
     (folder / "BUILT").write_text("fake\n")
     with pytest.raises(AcadosUnavailableError, match="delete that folder"):
