@@ -17,6 +17,12 @@ y left, z up) instead of the firmware's legacy signs:
 Commands below ``thrust_cmd_min_active`` stop the motors and reset the PIDs, as on the
 drone. The controller reads the true attitude and rates (no estimator), and it uses
 the nominal parameters even when the plant is randomised (its motors do not know).
+
+:class:`AttitudeController` is the reference, in NumPy, called once per substep.
+:class:`AttitudeLoop` runs the same controller at every substep of an ``MjData``: by
+default compiled, inside ``mj_step`` (:mod:`cf_overtake.envs.attitude_native`), so a
+control step is one ``mj_step(nstep=n)`` call as in rotor-speed mode; else (no C
+compiler, ``CF_OVERTAKE_NATIVE=0``) by calling the reference between single steps.
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ import math
 import numpy as np
 
 from cf_overtake import quaternion as quat
+from cf_overtake.envs import attitude_native
 from cf_overtake.envs.actions import AttitudeCommand, thrust_to_motor_command
+from cf_overtake.envs.model import mujoco
 from cf_overtake.params import (
     DEFAULT_FIRMWARE,
     ROTOR_SIGNS_XY,
@@ -35,7 +43,14 @@ from cf_overtake.params import (
     FirmwareParams,
 )
 
-__all__ = ["AttitudeController", "Pid3", "LowPass2", "RATE_DERIVATIVE_CUTOFF_HZ"]
+__all__ = [
+    "AttitudeController",
+    "AttitudeLoop",
+    "Pid3",
+    "LowPass2",
+    "RATE_DERIVATIVE_CUTOFF_HZ",
+    "controller_userdata",
+]
 
 RATE_DERIVATIVE_CUTOFF_HZ = 30.0
 """The firmware's optional rate D-term low-pass (``ATTITUDE_RATE_LPF_CUTOFF_FREQ``), on
@@ -202,6 +217,149 @@ class AttitudeController:
             motor_thrust_n -= excess
         np.maximum(motor_thrust_n, 0.0, out=motor_thrust_n)
         return np.sqrt(motor_thrust_n / self.params.ct_n_per_rpm2)
+
+
+def controller_userdata(
+    controller: AttitudeController, model: mujoco.MjModel, ego_body: int
+) -> np.ndarray:
+    """``data.userdata`` (:data:`~cf_overtake.envs.attitude_native.USERDATA_SIZE`) of the
+    compiled controller with the constants of ``controller`` and a reset state (yaw 0),
+    armed (:data:`~cf_overtake.envs.attitude_native.ACTIVE`).
+
+    :param controller: the reference whose gains, filter and motor constants to use.
+    :param model: the scene; the ego's free joint gives the quaternion and rate addresses.
+    :param ego_body: body id of the ego drone.
+    """
+    joint = int(model.body_jntadr[ego_body])
+    u = np.zeros(attitude_native.USERDATA_SIZE)
+    rate_pid, attitude_pid = controller.rate_pid, controller.attitude_pid
+    lpf = rate_pid.derivative_filter
+    values: dict[str, object] = {
+        "FLAG": attitude_native.ACTIVE,
+        "QPOS_QUAT": int(model.jnt_qposadr[joint]) + 3,
+        "QVEL_RATE": int(model.jnt_dofadr[joint]) + 3,
+        "CTRL": 0,
+        "DT_S": controller.dt_s,
+        "NEWTON_PER_CMD": controller._newton_per_cmd,
+        "ROTOR_THRUST_MAX_N": controller._rotor_thrust_max_n,
+        "CT": controller.params.ct_n_per_rpm2,
+        "RPM_MAX": controller.params.rpm_max,
+        "CMD_MIN_ACTIVE": controller.firmware.thrust_cmd_min_active,
+        "THRUST_CMD_MAX": controller.firmware.thrust_cmd_max,
+        "FOUR_MOTOR_THRUST_MAX_N": 4.0 * controller.firmware.motor_thrust_max_n,
+        "LPF_ON": 0.0 if lpf is None else 1.0,
+        "LPF_B0": 0.0 if lpf is None else lpf.b0,
+        "LPF_A1": 0.0 if lpf is None else lpf.a1,
+        "LPF_A2": 0.0 if lpf is None else lpf.a2,
+        "ATT_KP": attitude_pid.kp,
+        "ATT_KI": attitude_pid.ki,
+        "ATT_KD": attitude_pid.kd,
+        "ATT_ILIM": attitude_pid.integral_limit,
+        "RATE_KP": rate_pid.kp,
+        "RATE_KI": rate_pid.ki,
+        "RATE_KD": rate_pid.kd,
+        "RATE_ILIM": rate_pid.integral_limit,
+        "MIX": _MIX.ravel(),
+    }
+    for name, value in values.items():
+        offset, length = attitude_native.USERDATA_LAYOUT[name]
+        u[offset : offset + length] = value
+    return u
+
+
+class AttitudeLoop:
+    """The onboard controller at every physics substep of one ``MjData``.
+
+    :param controller: the reference controller (its gains, filter, motor constants).
+    :param model: the scene, compiled with ``nuserdata >=``
+        :data:`~cf_overtake.envs.attitude_native.USERDATA_SIZE` for the compiled path.
+    :param data: the ``MjData`` it drives.
+    :param ego_body: body id of the ego drone.
+    :param compiled: True: the compiled controller (raise if unavailable); False: the
+        Python reference; None (default): compiled if available, else Python.
+    """
+
+    def __init__(
+        self,
+        controller: AttitudeController,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        ego_body: int,
+        compiled: bool | None = None,
+    ) -> None:
+        self.controller = controller
+        self._model, self._data = model, data
+        self._rpm_max = controller.params.rpm_max
+        joint = int(model.body_jntadr[ego_body])
+        qpos_adr, dof_adr = int(model.jnt_qposadr[joint]), int(model.jnt_dofadr[joint])
+        self._quat = slice(qpos_adr + 3, qpos_adr + 7)
+        self._rates = slice(dof_adr + 3, dof_adr + 6)
+        self._compiled = False
+        if compiled is not False:
+            if model.nuserdata < attitude_native.USERDATA_SIZE:
+                if compiled:
+                    raise ValueError(
+                        f"the scene has nuserdata={model.nuserdata}; the compiled attitude "
+                        f"controller needs {attitude_native.USERDATA_SIZE} "
+                        "(load_scene(..., nuserdata=...))"
+                    )
+            elif compiled:
+                attitude_native.install_callback()
+                self._compiled = True
+            else:
+                self._compiled = attitude_native.native_callback() is not None
+        self._userdata = data.userdata
+        self._reset_row = controller_userdata(controller, model, ego_body)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled controller runs (else the Python reference)."""
+        return self._compiled
+
+    def reset(self, yaw_rad: float = 0.0) -> None:
+        """Zero the PIDs and hold the yaw ``yaw_rad`` (rad)."""
+        self.controller.reset(yaw_rad)
+        if self._compiled:
+            u = self._userdata
+            u[: self._reset_row.size] = self._reset_row
+            u[_YAW_SETPOINT] = math.degrees(yaw_rad)
+            u[_FLAG] = 0.0
+
+    def run(self, command: AttitudeCommand, n_substeps: int) -> list[float]:
+        """Step the physics ``n_substeps`` times under ``command``; return the mean rotor
+        speeds over them (RPM, 4)."""
+        m, d = self._model, self._data
+        if self._compiled:
+            u = self._userdata
+            # flag, command, rotor-speed sum: the first nine entries (USERDATA_LAYOUT)
+            u[0:9] = (
+                attitude_native.ACTIVE,
+                command.roll_rad,
+                command.pitch_rad,
+                command.yaw_rate_radps,
+                command.thrust_n,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
+            mujoco.mj_step(m, d, nstep=n_substeps)
+            u[_FLAG] = 0.0  # an mj_forward outside the step (render) must not run it
+            s0, s1, s2, s3 = u[_RPM_SUM : _RPM_SUM + 4].tolist()
+            return [s0 / n_substeps, s1 / n_substeps, s2 / n_substeps, s3 / n_substeps]
+        rpm_sum = np.zeros(4)
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        for _ in range(n_substeps):
+            rpm = self.controller.rotor_speeds(command, qpos[self._quat], qvel[self._rates])
+            ctrl[:] = np.square(rpm / self._rpm_max)
+            mujoco.mj_step(m, d)
+            rpm_sum += rpm
+        return (rpm_sum / n_substeps).tolist()
+
+
+_FLAG = attitude_native.USERDATA_LAYOUT["FLAG"][0]
+_RPM_SUM = attitude_native.USERDATA_LAYOUT["RPM_SUM"][0]
+_YAW_SETPOINT = attitude_native.USERDATA_LAYOUT["YAW_SETPOINT_DEG"][0]
 
 
 def _wrap_deg(angle_deg: float) -> float:

@@ -19,7 +19,8 @@ from cf_overtake.envs.actions import (
     check_action,
     rpm_to_action,
 )
-from cf_overtake.envs.attitude_controller import AttitudeController
+from cf_overtake.envs.attitude_controller import AttitudeController, AttitudeLoop
+from cf_overtake.envs.attitude_native import USERDATA_SIZE
 from cf_overtake.envs.decorations import Decorations
 from cf_overtake.envs.events import EventDetector
 from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation, rotate_scalars
@@ -277,7 +278,11 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ideal_sensing = not self._noisy and self._observation_delay.steps == 0
 
         self._model, self._ids = scene.load_scene(
-            params, physics_dt_s, motor_time_constant_s, (self.width, self.height)
+            params,
+            physics_dt_s,
+            motor_time_constant_s,
+            (self.width, self.height),
+            nuserdata=0 if self._rotor_mode else USERDATA_SIZE,  # the compiled PID's state
         )
         self._data = mujoco.MjData(self._model)
         # Views into MjData's buffers, fetched once (each attribute access builds a new view).
@@ -292,7 +297,13 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             success_speed_mps,
             max(1, round(success_hold_s / self.control_dt_s)),
         )
-        self._controller = AttitudeController(params, firmware, self.physics_dt_s)
+        self._controller = AttitudeLoop(
+            AttitudeController(params, firmware, self.physics_dt_s),
+            self._model,
+            self._data,
+            self._ids.ego_body,
+            compiled=False if self._rotor_mode else None,
+        )
         self._physical_params = params
         self._hover_rpm = params.hover_rpm
         if self.control is ControlMode.ROTOR_SPEEDS:
@@ -493,14 +504,8 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             mujoco.mj_step(m, d, nstep=self.n_substeps)
             rpm_max = self.params.rpm_max
             return [u0 * rpm_max, u1 * rpm_max, u2 * rpm_max, u3 * rpm_max]
-        command = action_to_attitude(action, self.params)
-        rpm_sum = np.zeros(4)
-        for _ in range(self.n_substeps):
-            rpm = self._controller.rotor_speeds(command, self._qpos[3:7], self._qvel[3:6])
-            self._ctrl[:] = scene.rotor_ctrl(rpm, self.params)
-            mujoco.mj_step(m, d)
-            rpm_sum += rpm
-        return (rpm_sum / self.n_substeps).tolist()
+        # the onboard PID at every substep, compiled inside mj_step when it can be
+        return self._controller.run(action_to_attitude(action, self.params), self.n_substeps)
 
     def _ego_state(self) -> list[float]:
         """The true 13-state (p, q with qw >= 0, body velocity, body rates) as floats."""

@@ -131,6 +131,7 @@ def load_scene(
     physics_dt_s: float = 0.002,
     motor_time_constant_s: float = 0.0,
     offscreen_size: tuple[int, int] = (640, 480),
+    nuserdata: int = 0,
 ) -> tuple[mujoco.MjModel, SceneIds]:
     """Compile the scene with the numbers of ``params``.
 
@@ -138,6 +139,8 @@ def load_scene(
     :param physics_dt_s: MuJoCo time step (s).
     :param motor_time_constant_s: first-order rotor lag tau (s); 0 means none.
     :param offscreen_size: minimum offscreen buffer (width, height) in pixels.
+    :param nuserdata: ``data.userdata`` entries to reserve (the compiled attitude
+        controller keeps its state there).
     """
     if not (physics_dt_s > 0 and np.isfinite(physics_dt_s)):
         raise ValueError(f"physics_dt_s must be a positive time step (s), got {physics_dt_s!r}")
@@ -156,6 +159,7 @@ def load_scene(
         else:
             actuator.dyntype = mujoco.mjtDyn.mjDYN_NONE
     spec.option.timestep = physics_dt_s
+    spec.nuserdata = int(nuserdata)
     spec.visual.global_.offwidth = max(int(offscreen_size[0]), spec.visual.global_.offwidth)
     spec.visual.global_.offheight = max(int(offscreen_size[1]), spec.visual.global_.offheight)
     model = spec.compile()
