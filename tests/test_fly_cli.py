@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -13,21 +12,13 @@ from unittest.mock import patch
 
 import numpy as np
 import pytest
-from test_hardware_doubles import GoToPolicy
+from doubles import GoToPolicy
 
 from cf_overtake.hardware import app
 from cf_overtake.hardware.app import FlyArgs, parse_faults, parse_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "fly.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("fly_script", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
 
 
 def _no_usb_radio(address: int | None = None) -> list:
@@ -74,8 +65,8 @@ def test_uri_default_comes_from_cflib_uri() -> None:
         assert default_uri() == DEFAULT_URI == "radio://0/80/2M/E7E7E7E7E7"
 
 
-def test_arguments_parse_into_fly_args() -> None:
-    args = _script().parse_args(
+def test_arguments_parse_into_fly_args(load_script) -> None:
+    args = load_script("fly").parse_args(
         ["--sim", "--fast", "--policy", "nn", "--faults", "all", "--seeds", "0-2", "--json", "-"]
     )
     assert args.sim and args.fast and args.policy == "nn" and args.json_path == "-"
@@ -150,7 +141,8 @@ def test_missing_policy_file_is_a_one_line_error(capsys) -> None:
     _require_load_policy()
     assert app.main(FlyArgs(sim=True, fast=True, live=False, policy="no/such/policy.zip")) == 2
     err = capsys.readouterr().err
-    assert "unknown policy" in err and "Traceback" not in err
+    assert "no/such/policy.zip" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_a_policy_that_fails_to_build_is_a_one_line_error(capsys) -> None:

@@ -39,39 +39,72 @@ class HoverController:
     :param params: mass and gravity.
     :param kp_per_s2: position gain (1/s^2), horizontal and vertical.
     :param kd_per_s: velocity gain (1/s).
-    :param ki_per_s3: integral gain (1/s^3); the integral absorbs a thrust-map error.
+    :param ki_per_s3: integral gain (1/s^3); horizontally it absorbs a tilt bias;
+        vertically 0: the thrust observer below learns the thrust error (an integral
+        wound up in the climb fought it for seconds).
     :param max_tilt_rad: tilt limit (rad).
     :param max_accel_mps2: limit on each component of the wanted acceleration (m/s^2).
     :param yaw_gain_per_s: yaw-rate command per rad of yaw error (1/s); yaw held at 0.
-    :param integral_limit_m_s: limit of each integral component (m s). Vertically it
-        is sized for a thrust or mass error of 25 % of the weight: ki_z x limit_z =
-        1.5 x 1.65 = 2.5 m/s^2 = 0.25 g (a deck, a heavier battery, weaker motors;
-        0.3 m s, 0.45 m/s^2, left a 10 % heavier drone 8.5 cm low for ever).
-        Horizontally 0.3 m s is plenty (a tilt bias of 1 deg needs 0.17 m/s^2).
+    :param integral_limit_m_s: limit of each integral component (m s).
+    :param thrust_observer_gain: gain L of the vertical disturbance observer (-, per
+        tick); its time constant is dt / L (0.02 / 0.05 = 0.4 s).
+    :param airborne_m: the observer learns only this far above the first height it
+        saw (m): on the floor the ground carries what the thrust does not.
+
+    **Hover thrust.** A drone heavier than ``params`` (a deck, a bigger battery) or
+    with weaker motors needs more thrust than the model's weight; the integral alone
+    learns it slowly (its pole with these gains is at ~0.3 rad/s, and with the old
+    0.3 m s limit a 10 % heavier drone hovered 8.5 cm low for ever). An observer
+    learns it in flight instead: it predicts the vertical velocity one tick ahead from
+    the thrust sent, ``vz + dt (T cos(tilt) / m - g + d)``, and moves the unknown
+    vertical acceleration ``d`` by ``L (vz_measured - vz_predicted) / dt``. The
+    command then asks for ``m (g + a - d)``; :meth:`hover_thrust_n` = ``m (g - d)``.
     """
 
     params: CrazyflieParams = DEFAULT_PARAMS
     kp_per_s2: tuple[float, float, float] = (4.0, 4.0, 6.0)
     kd_per_s: tuple[float, float, float] = (3.0, 3.0, 4.0)
-    ki_per_s3: tuple[float, float, float] = (0.5, 0.5, 1.5)
+    ki_per_s3: tuple[float, float, float] = (0.5, 0.5, 0.0)
     max_tilt_rad: float = math.radians(15.0)
     max_accel_mps2: float = 3.0
     yaw_gain_per_s: float = 1.0
-    integral_limit_m_s: tuple[float, float, float] = (0.3, 0.3, 1.65)
+    integral_limit_m_s: float = 0.3
+    thrust_observer_gain: float = 0.05
+    airborne_m: float = 0.03
 
     def __post_init__(self) -> None:
         self._integral = np.zeros(3)
+        self._disturbance_mps2 = 0.0
+        self._floor_z: float | None = None
+        self._previous: tuple[float, float] | None = None  # (vz m/s, T cos / m m/s^2)
 
     def reset(self) -> None:
-        """Forget the integral."""
+        """Forget the integral (the learnt hover thrust stays: it is the drone's)."""
         self._integral = np.zeros(3)
+        self._previous = None
+
+    def _observe(
+        self, state: np.ndarray, rotation: np.ndarray, velocity_world: np.ndarray, dt_s: float
+    ) -> None:
+        z, vz = float(state[2]), float(velocity_world[2])
+        if self._floor_z is None:
+            self._floor_z = z
+        if self._previous is not None and z > self._floor_z + self.airborne_m:
+            vz_before, accel_before = self._previous
+            g = self.params.gravity_mps2
+            predicted = vz_before + dt_s * (accel_before - g + self._disturbance_mps2)
+            self._disturbance_mps2 += self.thrust_observer_gain * (vz - predicted) / dt_s
+            self._disturbance_mps2 = float(np.clip(self._disturbance_mps2, -0.4 * g, 0.4 * g))
+        self._pending_vz = vz
+        self._tilt_cos = float(rotation[2, 2])
 
     def hover_thrust_n(self) -> float:
-        """The thrust (N) that holds this drone level in a hover, as the integral has
-        learnt it: m (g + ki_z int_z). At rest at the reference the integral is exactly
-        the drone's missing (or surplus) thrust; the nominal weight before any flight."""
+        """The thrust (N) that holds this drone level in a hover, as the observer (and
+        the integral) learnt it: m (g - d + ki_z int_z); the model's weight before any
+        flight."""
         g = self.params.gravity_mps2
-        return self.params.mass_kg * (g + self.ki_per_s3[2] * float(self._integral[2]))
+        learnt = self.ki_per_s3[2] * float(self._integral[2]) - self._disturbance_mps2
+        return self.params.mass_kg * (g + learnt)
 
     def command(
         self,
@@ -87,7 +120,8 @@ class HoverController:
         velocity_world = rotation @ state[VEL]
         error = np.asarray(position_ref_m, dtype=float) - state[:3]
         v_ref = np.zeros(3) if velocity_ref_mps is None else np.asarray(velocity_ref_mps)
-        lim = np.asarray(self.integral_limit_m_s)
+        self._observe(state, rotation, velocity_world, dt_s)
+        lim = self.integral_limit_m_s
         self._integral = np.clip(self._integral + error * dt_s, -lim, lim)
         accel = (
             (np.zeros(3) if accel_ref_mps2 is None else np.asarray(accel_ref_mps2))
@@ -106,7 +140,9 @@ class HoverController:
         roll = math.atan2(-ay_heading * math.cos(pitch), vertical)
         tilt = self.max_tilt_rad
         pitch, roll = float(np.clip(pitch, -tilt, tilt)), float(np.clip(roll, -tilt, tilt))
+        vertical -= self._disturbance_mps2
         thrust = self.params.mass_kg * vertical / (math.cos(roll) * math.cos(pitch))
+        self._previous = (self._pending_vz, thrust * self._tilt_cos / self.params.mass_kg)
         return AttitudeCommand(roll, pitch, -self.yaw_gain_per_s * yaw, thrust)
 
 

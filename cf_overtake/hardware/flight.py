@@ -21,9 +21,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
-from enum import StrEnum
-from typing import Any
 
 import numpy as np
 
@@ -33,13 +30,19 @@ from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.control import HoverController, level_hover
 from cf_overtake.hardware.conversions import ZERO_SETPOINT, AttitudeSetpoint, attitude_to_setpoint
+from cf_overtake.hardware.flight_config import FlightConfig, FlightResult, Outcome, Phase
 from cf_overtake.hardware.link import Link, LinkConnectionError, LinkError, StateEstimate
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
+from cf_overtake.hardware.references import (
+    BlindLanding,
+    TakeoffPlan,
+    landing_reference,
+    plan_blind_landing,
+)
 from cf_overtake.hardware.supervisor import (
     SafetyAction,
     SafetySupervisor,
     SupervisorConfig,
-    SupervisorCounters,
     Verdict,
 )
 from cf_overtake.hardware.telemetry import FlightLog, LiveView, TickRecord
@@ -49,148 +52,6 @@ from cf_overtake.policies.base import Policy
 __all__ = ["FlightConfig", "FlightResult", "Outcome", "Phase", "EstimateError", "fly"]
 
 logger = logging.getLogger(__name__)
-
-
-class Phase(StrEnum):
-    """Where the flight is."""
-
-    TAKEOFF = "takeoff"
-    POLICY = "policy"
-    LAND = "land"
-    BLIND_LAND = "blind_land"
-
-
-class Outcome(StrEnum):
-    """How the flight ended."""
-
-    LANDED = "landed"
-    """Landed with feedback, then stop/notify."""
-    LANDED_BLIND = "landed_blind"
-    """Landed open loop (no fresh estimate), then stop/notify."""
-    STOPPED = "stopped"
-    """Motors stopped by the supervisor (breach while low), or on an error / second Ctrl-C."""
-    LINK_LOST = "link_lost"
-    """Connection lost: stop/notify attempted, the firmware's watchdog takes over."""
-    DRY_RUN = "dry_run"
-    """Nothing was sent."""
-
-
-@dataclass(frozen=True)
-class FlightConfig:
-    """How to fly.
-
-    :param control: the policy's control mode ("attitude" or "rotor_speeds").
-    :param control_dt_s: control period (s); 0.02 = 50 Hz, the state log's period.
-    :param policy_delay_steps: the round trip an attitude-mode policy compensates (the
-        report's tau_r + tau_c + tau_t), in control periods; 1 = 20 ms. Measured in the
-        simulated link (5 + 10 ms radio): without it the attitude-mode MPC came within
-        0.072 m of the obstacle in ``overtake``; with it, 0.146 m. Not given to
-        rotor-speed policies: what they would predict with (rotor speeds) is not what
-        the drone's PID applies.
-    :param sync_to_estimates: tick on each new estimate (else on a fixed clock).
-    :param min_tick_gap: never two ticks closer than this many periods (-).
-    :param max_tick_gap: tick after this many periods even without an estimate (-).
-    :param compute_deadline_s: longest policy compute time (s); None = 0.8 period.
-    :param threaded_policy: run the policy in a worker thread (real time); off for a
-        simulated clock.
-    :param takeoff_speed_mps: climb speed of the take-off reference (m/s).
-    :param transit_speed_mps: horizontal speed to the start point, if needed (m/s).
-    :param settle_s: hover this long within settle_tolerance_m before the hand-over (s).
-    :param settle_tolerance_m: position tolerance of the hover before the hand-over (m).
-    :param takeoff_timeout_s: land if the hover is not reached by then (s).
-    :param liftoff_check_s: still on the floor this long into the take-off: arm and
-        unlock again (a lost packet) (s).
-    :param liftoff_attempts: give up (and stop) after this many take-off attempts (-).
-    :param policy_timeout_s: land if the target is not reached by then (s).
-    :param target_tolerance_m: the target counts as reached within this distance (m).
-    :param hold_at_target_s: keep the policy flying this long after reaching it (s).
-    :param landing_speed_mps: descent speed of the landing reference (m/s).
-    :param motors_off_height_m: stop the motors below this height above the take-off
-        point when landing (m).
-    :param landing_timeout_s: stop the motors after this long landing (s).
-    :param blind_descent_mps: descent speed of a landing without feedback (m/s).
-    :param blind_brake_tilt_rad: tilt used to cancel the last known horizontal velocity (rad).
-    :param arm_wait_s: wait after the arming request before unlocking (s), as cflib's examples.
-    :param first_estimate_timeout_s: give up if no settled estimate arrives within this (s).
-    :param settle_window_s: the estimate must stay still this long before arming (s).
-    :param estimate_settle_m: ... within this range on each axis (m).
-    :param dry_run: never command the motors (see module doc).
-    :param dry_run_s: how long a dry run runs the policy (s).
-    """
-
-    control: str = "attitude"
-    control_dt_s: float = 0.02
-    policy_delay_steps: int = 1
-    sync_to_estimates: bool = True
-    min_tick_gap: float = 0.5
-    max_tick_gap: float = 1.25
-    compute_deadline_s: float | None = None
-    threaded_policy: bool = True
-    takeoff_speed_mps: float = 0.3
-    transit_speed_mps: float = 0.2
-    settle_s: float = 1.0
-    settle_tolerance_m: float = 0.05
-    takeoff_timeout_s: float = 15.0
-    liftoff_check_s: float = 1.0
-    liftoff_attempts: int = 3
-    policy_timeout_s: float = 15.0
-    target_tolerance_m: float = 0.05
-    hold_at_target_s: float = 0.5
-    landing_speed_mps: float = 0.3
-    motors_off_height_m: float = 0.02
-    landing_timeout_s: float = 10.0
-    blind_descent_mps: float = 0.3
-    blind_brake_tilt_rad: float = math.radians(6.0)
-    arm_wait_s: float = 1.0
-    first_estimate_timeout_s: float = 5.0
-    settle_window_s: float = 0.5
-    estimate_settle_m: float = 0.01
-    dry_run: bool = False
-    dry_run_s: float = 5.0
-
-    def env_config(self) -> dict[str, Any]:
-        """The env kwargs the policy is made for (for ``load_policy``)."""
-        attitude = str(self.control) == str(ControlMode.ATTITUDE)
-        return {
-            "control": self.control,
-            "control_dt_s": self.control_dt_s,
-            "action_delay_steps": self.policy_delay_steps if attitude else 0,
-        }
-
-
-@dataclass
-class FlightResult:
-    """What happened, in figures (JSON-able through :meth:`summary`)."""
-
-    outcome: Outcome
-    reason: str
-    reached_target: bool = False
-    time_to_target_s: float = float("nan")
-    final_distance_to_target_m: float = float("nan")
-    """Distance to the target at the end of the policy phase (m)."""
-    min_obstacle_distance_m: float = float("nan")
-    flight_time_s: float = 0.0
-    policy_ticks: int = 0
-    compute_ms_median: float = float("nan")
-    compute_ms_p95: float = float("nan")
-    compute_ms_max: float = float("nan")
-    slipped_ticks: int = 0
-    interrupted: bool = False
-    counters: SupervisorCounters = field(default_factory=SupervisorCounters)
-    log: FlightLog = field(default_factory=FlightLog)
-
-    def summary(self) -> dict[str, Any]:
-        """The figures without the log."""
-        out = {k: v for k, v in asdict(self).items() if k not in ("log", "counters")}
-        out["outcome"] = str(self.outcome)
-        out["counters"] = asdict(self.counters)
-        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
-
-
-def _smoothstep(tau: float, duration: float) -> tuple[float, float, float]:
-    """Progress s = 3x^2 - 2x^3 of x = tau / duration in [0, 1], ds/dtau, d2s/dtau2."""
-    x = min(max(tau / duration, 0.0), 1.0)
-    return 3 * x**2 - 2 * x**3, 6 * x * (1 - x) / duration, 6 * (1 - 2 * x) / duration**2
 
 
 class EstimateError(LinkError):
@@ -252,7 +113,7 @@ class _Flight:
         self.settled_since = math.nan
         self.reached_at = math.nan
         self.land_origin = np.zeros(3)
-        self.blind: dict[str, float] = {}
+        self.blind: BlindLanding | None = None
         self.last_state: np.ndarray | None = None
         self.last_estimate_s = -math.inf
         self.interrupts = 0
@@ -455,38 +316,40 @@ class _Flight:
         raise AssertionError(self.phase)
 
     # ------------------------------------------------------------------ phases
+    def _takeoff_plan(self) -> TakeoffPlan:
+        cfg = self.config
+        return TakeoffPlan(
+            self.takeoff_origin, self.start, cfg.takeoff_speed_mps, cfg.transit_speed_mps
+        )
+
     def _takeoff(self, state: np.ndarray, t_rel: float) -> AttitudeCommand | None:
         cfg = self.config
         tau = t_rel - self.phase_t0
         if tau >= cfg.liftoff_check_s and state[2] < self.takeoff_origin[2] + 0.03:
             return self._retry_liftoff(t_rel)
-        origin, start = self.takeoff_origin, self.start
-        climb = max(start[2] - origin[2], 0.0)
-        t_climb = 1.5 * climb / cfg.takeoff_speed_mps  # smoothstep: peak = 1.5 x mean speed
-        horizontal = start[:2] - origin[:2]
-        t_transit = 1.5 * float(np.linalg.norm(horizontal)) / cfg.transit_speed_mps
-        ref, vel, acc = start.copy(), np.zeros(3), np.zeros(3)
-        if tau < t_climb:
-            s, ds, dds = _smoothstep(tau, t_climb)
-            ref = np.array([origin[0], origin[1], origin[2] + s * climb])
-            vel[2], acc[2] = ds * climb, dds * climb
-        elif tau < t_climb + t_transit:
-            s, ds, dds = _smoothstep(tau - t_climb, t_transit)
-            ref = np.array([*(origin[:2] + s * horizontal), start[2]])
-            vel[:2], acc[:2] = ds * horizontal, dds * horizontal
+        plan = self._takeoff_plan()
+        ref, vel, acc = plan.reference(tau)
         target = self.hover.command(state, ref, vel, cfg.control_dt_s, acc)
-        if tau >= t_climb + t_transit:
+        off_by = float(np.linalg.norm(state[:3] - self.start))
+        if tau >= plan.duration_s:
             speed = float(np.linalg.norm(state[7:10]))
-            if np.linalg.norm(state[:3] - start) < cfg.settle_tolerance_m and speed < 0.1:
-                self.hover_thrust_n += 0.05 * (target.thrust_n - self.hover_thrust_n)
+            if off_by < cfg.settle_tolerance_m and speed < 0.1:
                 if math.isnan(self.settled_since):
                     self.settled_since = t_rel
                 if t_rel - self.settled_since >= cfg.settle_s:
                     self._hand_over(t_rel)
             else:
                 self.settled_since = math.nan
-        if tau > cfg.takeoff_timeout_s and self.phase == Phase.TAKEOFF:
-            self.enter(Phase.LAND, t_rel, f"hover at the start not reached in {tau:.0f} s")
+        budget = plan.budget_s(cfg.settle_s, cfg.takeoff_margin_s)
+        if tau > budget and self.phase == Phase.TAKEOFF:
+            self.enter(
+                Phase.LAND,
+                t_rel,
+                f"take-off aborted: hover at the start not reached within its budget of "
+                f"{budget:.1f} s (climb {plan.climb_s:.1f} s + move {plan.transit_s:.1f} s + "
+                f"settle {cfg.settle_s:.1f} s + margin {cfg.takeoff_margin_s:.1f} s); "
+                f"{off_by:.2f} m from the start",
+            )
         return target
 
     def _retry_liftoff(self, t_rel: float) -> None:
@@ -509,7 +372,15 @@ class _Flight:
         self.hover.reset()
         return None
 
+    def thrust_scale(self) -> float:
+        """Measured over nominal hover thrust (-), at most +-40 %: the policy's model
+        has the nominal mass and thrust map; its thrust is scaled by what the drone
+        really needed to hover at the start (a deck, a battery, weaker motors)."""
+        return float(np.clip(self.hover_thrust_n / self.params.weight_n, 0.6, 1.4))
+
     def _hand_over(self, t_rel: float) -> None:
+        self.hover_thrust_n = self.hover.hover_thrust_n()
+        self.result.hover_thrust_scale = self.thrust_scale()
         self.runner.reset()
         self.policy_t0 = t_rel
         self.policy_tick = 0
@@ -544,33 +415,31 @@ class _Flight:
             self.enter(Phase.LAND, t_rel, "target reached")
         elif t_rel - self.policy_t0 > cfg.policy_timeout_s:
             self.enter(Phase.LAND, t_rel, f"target not reached in {cfg.policy_timeout_s:.0f} s")
-        return step.target, step.action, step.compute_ms, step.overrun
+        target = step.target
+        target = AttitudeCommand(
+            target.roll_rad,
+            target.pitch_rad,
+            target.yaw_rate_radps,
+            target.thrust_n * self.thrust_scale(),
+        )
+        return target, step.action, step.compute_ms, step.overrun
 
     def _land(self, state: np.ndarray, t_rel: float) -> AttitudeCommand | None:
         cfg = self.config
         tau = t_rel - self.phase_t0
-        origin = self.land_origin
-        ground = self.takeoff_origin[2]
-        drop = max(origin[2] - ground, 0.0)
-        duration = max(1.5 * drop / cfg.landing_speed_mps, cfg.control_dt_s)
-        s, ds, dds = _smoothstep(tau, duration)
-        ref = np.array([origin[0], origin[1], origin[2] - s * drop])
-        vel, acc = np.array([0.0, 0.0, -ds * drop]), np.array([0.0, 0.0, -dds * drop])
-        if tau > duration:  # press on the ground until the motors go off
-            ref[2] = ground - 0.05
+        ground = float(self.takeoff_origin[2])
+        ref, vel, acc, _ = landing_reference(
+            self.land_origin, ground, tau, cfg.landing_speed_mps, cfg.control_dt_s
+        )
         if state[2] < ground + cfg.motors_off_height_m or tau > cfg.landing_timeout_s:
             raise _AbortFlightError(Outcome.LANDED, self.result.reason or "landed")
         return self.hover.command(state, ref, vel, cfg.control_dt_s, acc)
 
-    def _blind_profile(self, t_rel: float) -> dict[str, float]:
-        """Plan a landing without feedback from the last fresh estimate, dead-reckoned.
-
-        Level hover keeps the velocity the drone had: its height now is the last one
-        plus vz times the estimate's age. Brake the horizontal velocity with a tilt
-        against it; change the vertical velocity to -blind_descent_mps with 85 % / 115 %
-        of the hover thrust; descend at that speed to the take-off height; motors off.
-        """
-        cfg, g = self.config, self.params.gravity_mps2
+    def _blind_profile(self, t_rel: float) -> BlindLanding:
+        """Plan a landing without feedback from the last fresh estimate, dead-reckoned:
+        level hover keeps the velocity the drone had, so its height now is the last one
+        plus vz times the estimate's age (see :func:`plan_blind_landing`)."""
+        cfg = self.config
         state = self.last_state
         v_world = np.zeros(3)
         z = float(self.start[2])
@@ -578,39 +447,35 @@ class _Flight:
             v_world = quat.rotation_matrix(state[3:7]) @ state[7:10]
             age = min(self.supervisor.estimate_age_s(self.link.now()), 2.0)
             z = float(state[2]) + float(v_world[2]) * age
-        speed_h = float(np.linalg.norm(v_world[:2]))
-        brake_s = speed_h / (g * math.tan(cfg.blind_brake_tilt_rad))
-        direction = -v_world[:2] / speed_h if speed_h > 1e-6 else np.zeros(2)
-        dv = -cfg.blind_descent_mps - float(v_world[2])  # wanted change of vz (m/s)
-        accel = 0.15 * g
-        accel_s = abs(dv) / accel
-        z_after = z + v_world[2] * accel_s + 0.5 * math.copysign(accel, dv) * accel_s**2
-        cruise_s = max(z_after - self.takeoff_origin[2], 0.0) / cfg.blind_descent_mps
-        return {
-            "t0": t_rel, "brake_s": brake_s, "bx": float(direction[0]),
-            "by": float(direction[1]), "accel_s": accel_s,
-            "thrust_factor": 0.85 if dv < 0 else 1.15, "end_s": accel_s + cruise_s + 0.3,
-        }  # fmt: skip
+        return plan_blind_landing(
+            t_rel,
+            z,
+            v_world,
+            float(self.takeoff_origin[2]),
+            cfg.blind_descent_mps,
+            cfg.blind_brake_tilt_rad,
+            self.params.gravity_mps2,
+        )
 
     def _blind_land(self, t_rel: float) -> AttitudeCommand:
         """Braking then level attitude, 85 % (or 115 %) then 100 % hover thrust, motors off."""
         b = self.blind
-        tau = t_rel - b["t0"]
-        if tau > b["end_s"]:
+        assert b is not None
+        tau = t_rel - b.t0_s
+        if tau > b.end_s:
             reason = self.result.reason or "landed without feedback"
             raise _AbortFlightError(Outcome.LANDED_BLIND, reason)
         roll = pitch = 0.0
-        if tau < b["brake_s"]:
+        if tau < b.brake_s:
             # Tilt against the last known velocity (heading assumed unchanged).
             yaw = 0.0
             if self.last_state is not None:
                 yaw = float(quat.to_euler(self.last_state[3:7])[2])
             c, s = math.cos(yaw), math.sin(yaw)
-            ax, ay = b["bx"], b["by"]
-            ah, ahy = c * ax + s * ay, -s * ax + c * ay
+            ah, ahy = c * b.brake_x + s * b.brake_y, -s * b.brake_x + c * b.brake_y
             tilt = self.config.blind_brake_tilt_rad
             pitch, roll = tilt * ah, -tilt * ahy
-        thrust = self.hover_thrust_n * (b["thrust_factor"] if tau < b["accel_s"] else 1.0)
+        thrust = self.hover_thrust_n * (b.thrust_factor if tau < b.accel_s else 1.0)
         return AttitudeCommand(roll, pitch, 0.0, thrust)
 
     # ------------------------------------------------------------------ dry run / end

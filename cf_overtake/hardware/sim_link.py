@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -107,7 +107,15 @@ class SimLinkConfig:
     :param estimator_noise: noise of the simulated EKF output.
     :param estimate_period_s: state log period (s), 20 ms = 50 Hz.
     :param battery_period_s: battery log period (s).
-    :param vbat_v: battery voltage (V), constant.
+    :param vbat_v: battery voltage at rest (V).
+    :param battery_sag_at_hover_v: the voltage drop under the hover load (V); it scales
+        with the electrical power, ~ thrust^1.5 (momentum theory), so full thrust sags more.
+    :param start_offset_m: the drone stands this far (x, y) from below the scenario's
+        start (m): the take-off has to fly there.
+    :param mass_scale: the simulated drone's mass over ``params.mass_kg`` (-): a deck
+        or a heavier battery the host does not know of.
+    :param motor_scale: the simulated rotors' thrust and drag coefficients over the
+        nominal ones (-): worn or weaker motors (the onboard thrust map stays nominal).
     :param physics_dt_s: MuJoCo step = onboard controller period (s).
     :param motor_time_constant_s: rotor lag (s), the env's default.
     :param seed: of the noise, jitter and loss draws.
@@ -120,6 +128,10 @@ class SimLinkConfig:
     estimate_period_s: float = 0.02
     battery_period_s: float = 0.1
     vbat_v: float = 3.9
+    battery_sag_at_hover_v: float = 0.0
+    start_offset_m: tuple[float, float] = (0.0, 0.0)
+    mass_scale: float = 1.0
+    motor_scale: float = 1.0
     physics_dt_s: float = 0.002
     motor_time_constant_s: float = 0.0
     seed: int = 0
@@ -209,17 +221,20 @@ class SimLink(Link):
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
         cfg = self.config
-        self._model, ids = load_scene(self.params, cfg.physics_dt_s, cfg.motor_time_constant_s)
+        self._model, ids = load_scene(
+            self.physical_params(), cfg.physics_dt_s, cfg.motor_time_constant_s
+        )
         self._data = mujoco.MjData(self._model)
         self._actuators = list(ids.actuators)
         self._ground_z = float(self._model.geom_size[ids.ego_geom][2])
-        x, y, _ = self.scenario.start_m
+        x, y, _ = np.asarray(self.scenario.start_m) + (*cfg.start_offset_m, 0.0)
         self._data.qpos[0:7] = (x, y, self._ground_z, 1.0, 0.0, 0.0, 0.0)
         self._data.qvel[:] = 0.0
         self._data.mocap_pos[ids.obstacle_mocap] = self.scenario.obstacle_start_m
         self._data.mocap_pos[ids.target_mocap] = self.scenario.target_m
         mujoco.mj_forward(self._model, self._data)
         self._controller = AttitudeController(self.params, self.firmware, cfg.physics_dt_s)
+        self._rpm = np.zeros(4)
         self._fw = _Firmware(self.firmware)
         self._rng = np.random.default_rng(cfg.seed)
         self._t = 0.0  # simulated time (s)
@@ -242,6 +257,23 @@ class SimLink(Link):
 
     def close(self) -> None:
         self._open = False
+
+    def physical_params(self) -> CrazyflieParams:
+        """The simulated drone's real parameters: ``params`` with the configured mass and
+        motor strength (the onboard controller and the host keep the nominal ones)."""
+        cfg, p = self.config, self.params
+        return replace(
+            p,
+            mass_kg=p.mass_kg * cfg.mass_scale,
+            ct_n_per_rpm2=p.ct_n_per_rpm2 * cfg.motor_scale,
+            cd_nm_per_rpm2=p.cd_nm_per_rpm2 * cfg.motor_scale,
+        )
+
+    def battery_under_load_v(self, thrust_n: float) -> float:
+        """Battery voltage (V) while the rotors make ``thrust_n`` (N) in total."""
+        cfg = self.config
+        load = max(thrust_n, 0.0) / self.params.weight_n
+        return cfg.vbat_v - cfg.battery_sag_at_hover_v * load**1.5
 
     # ------------------------------------------------------------------ clock
     def now(self) -> float:
@@ -332,6 +364,7 @@ class SimLink(Link):
         command = self._fw.active_command(t)
         d = self._data
         rpm = self._controller.rotor_speeds(command, d.qpos[3:7], d.qvel[3:6])
+        self._rpm = np.asarray(rpm, dtype=float)
         d.ctrl[self._actuators] = rotor_ctrl(rpm, self.params)
         mujoco.mj_step(self._model, d)
         self._ground()
@@ -362,7 +395,8 @@ class SimLink(Link):
             self._send_down(t, ("state", self._estimator_packet(t)))
         if t + 1e-9 >= self._next_battery_s:
             self._next_battery_s += cfg.battery_period_s
-            self._send_down(t, ("vbat", cfg.vbat_v))
+            thrust = self.physical_params().ct_n_per_rpm2 * float(np.sum(self._rpm**2))
+            self._send_down(t, ("vbat", self.battery_under_load_v(thrust)))
 
     def _estimator_packet(self, t: float) -> dict[str, int]:
         freeze = self.config.faults.freeze_estimator_at_s

@@ -14,7 +14,9 @@ geofence breach           land; stop the motors if already below         ``geofe
 out of the flight         land (the host's position controller takes     ``envelope``
 envelope (speed, tilt)    over from the policy)
 battery < critical        land                                           ``battery``
-battery < low at start    refuse to take off (:class:`LowBatteryError`)  -
+battery at rest < low, or refuse to take off (:class:`LowBatteryError`)  -
+rest - hover sag <
+critical + margin
 policy slower than the    the previous plan's next control (the flight   ``overruns``
 period                    loop does it; the supervisor counts)
 ========================= ============================================== ==============
@@ -109,8 +111,14 @@ class SupervisorConfig:
     :param blind_land_after_s: ... for this long -> land without feedback (s).
     :param max_speed_mps: faster than this (world frame) is a loss of control (m/s).
     :param max_tilt_rad: tilted more than this is a loss of control (rad).
-    :param vbat_low_v: refuse to take off below this battery voltage (V).
+    :param vbat_low_v: refuse to take off below this battery voltage at rest (V).
     :param vbat_critical_v: land below this voltage in flight (V).
+    :param vbat_hover_sag_v: how far the voltage drops from rest to the hover load (V):
+        a 250 mAh LiPo near its end, ~0.2 ohm at ~2 A, sags ~0.4 V (3.40 V at rest
+        read 2.99 V in the take-off). Take-off is refused unless rest - sag stays
+        ``vbat_flight_margin_v`` above ``vbat_critical_v``.
+    :param vbat_flight_margin_v: what the flight itself may use below the hover
+        voltage before the critical landing (V).
     """
 
     geofence: Geofence = field(default_factory=Geofence)
@@ -121,6 +129,8 @@ class SupervisorConfig:
     max_tilt_rad: float = math.radians(45.0)
     vbat_low_v: float = DEFAULT_FIRMWARE.vbat_low_v
     vbat_critical_v: float = DEFAULT_FIRMWARE.vbat_critical_v
+    vbat_hover_sag_v: float = 0.4
+    vbat_flight_margin_v: float = 0.1
 
     @classmethod
     def from_params(
@@ -168,10 +178,19 @@ class SafetySupervisor:
             raise LowBatteryError(
                 "no battery voltage received (pm.vbat): refusing to take off; check the link"
             )
-        if vbat_v < self.config.vbat_low_v:
+        cfg = self.config
+        if vbat_v < cfg.vbat_low_v:
             raise LowBatteryError(
-                f"battery at {vbat_v:.2f} V, below {self.config.vbat_low_v:.2f} V: refusing to "
+                f"battery at {vbat_v:.2f} V, below {cfg.vbat_low_v:.2f} V: refusing to "
                 "take off. Charge or swap the battery."
+            )
+        needed = cfg.vbat_critical_v + cfg.vbat_hover_sag_v + cfg.vbat_flight_margin_v
+        if vbat_v < needed:
+            raise LowBatteryError(
+                f"battery at {vbat_v:.2f} V at rest: under the hover load it would sag by "
+                f"~{cfg.vbat_hover_sag_v:.2f} V to {vbat_v - cfg.vbat_hover_sag_v:.2f} V, "
+                f"too close to the {cfg.vbat_critical_v:.2f} V landing limit (needs "
+                f"{needed:.2f} V at rest): refusing to take off. Charge or swap the battery."
             )
 
     def note_estimate(self, estimate: StateEstimate | None) -> None:
