@@ -79,14 +79,25 @@ def test_filter_lets_a_safe_action_through(expert: MPCPolicy) -> None:
 
 
 def test_expert_is_told_which_rotor_speeds_were_sent(expert: MPCPolicy) -> None:
+    """The rotor speeds recorded as applied are the ones the delay compensation predicts
+    with: full throttle recorded -> the plan starts climbing, zero -> falling."""
     env = gym.make("CfOvertake-v0", **ENV)
-    obs, _ = env.reset(seed=0)
-    expert.reset()
-    expert.act(obs)
-    applied = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
-    record_applied_action(expert, applied)
-    rpm = (applied + 1.0) * 0.5 * expert.env.params.rpm_max
-    np.testing.assert_allclose(expert._sent[-1], rpm, rtol=1e-6)
+    obs0, _ = env.reset(seed=0)
+    starts = {}
+    for applied in (1.0, -1.0):
+        expert.reset()
+        expert.act(obs0)
+        record_applied_action(expert, np.full(4, applied, np.float32))
+        expert.act(obs0)
+        starts[applied] = expert.diagnostics.plan_states[0]
+    dv = 0.02 * expert.env.params.gravity_mps2
+    assert starts[1.0][9] > dv  # body z velocity after one step at full thrust (m/s)
+    assert starts[-1.0][9] == pytest.approx(-dv, rel=0.05)  # free fall for one step
+
+
+def test_filter_refuses_an_expert_that_cannot_be_told_what_was_applied() -> None:
+    with pytest.raises(TypeError, match="record_applied"):
+        SafetyFilter(_constant_student(0.0), _constant_student(0.0), rollout="hold")
 
 
 def test_load_policy_with_safety_filter_wraps_the_student(tmp_path) -> None:  # noqa: ANN001
@@ -98,7 +109,7 @@ def test_load_policy_with_safety_filter_wraps_the_student(tmp_path) -> None:  # 
 
     torch.set_num_threads(1)
     env = DummyVecEnv([lambda: gym.make("CfOvertake-v0")])
-    kwargs = student_policy_kwargs([0.0] * OBS_SIZE, [1.0] * OBS_SIZE, (8,))
+    kwargs = student_policy_kwargs([0.0] * OBS_SIZE, [1.0] * OBS_SIZE, (8,), features="observation")
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", policy_kwargs=kwargs)
     model.save(tmp_path / "s.zip")
     policy = load_policy(tmp_path / "s.zip", ENV, safety_filter=True)
@@ -109,11 +120,11 @@ def test_load_policy_with_safety_filter_wraps_the_student(tmp_path) -> None:  # 
 def test_labelling_expert_recovers_from_a_run_of_failed_solves() -> None:
     """States inside the keep-out sphere make the QPs fail; the next episode solves again
     (without the solver memory reset, acados kept failing here: status 4, hover)."""
-    from cf_overtake.distill import DistillConfig, _make_expert
     from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS
+    from cf_overtake.policies.iterated_mpc import iterated_expert
 
-    labeller = _make_expert(DistillConfig())
     env = gym.make("CfOvertake-v0", scenario="overtake", **DEFAULT_ENV_OPTIONS)
+    labeller = iterated_expert(load_policy("mpc", env), 3)  # a DAgger teacher's solver
     rng = np.random.default_rng(1)
     for trial in range(3):
         obs, _ = env.reset(seed=trial)

@@ -22,7 +22,8 @@ __all__ = ["AcadosRtiBackend", "cache_root", "N_PARAMS"]
 
 
 class AcadosRtiBackend:
-    """One real-time iteration per solve (``rti_warmup_iterations`` after a reset).
+    """``rti_iterations`` real-time iterations per solve (``rti_warmup_iterations``
+    after a reset).
 
     :param problem: the OCP's numbers; its solver is loaded from the build cache (built
         there first if missing). ``built_solver`` tells whether this call compiled it.
@@ -80,7 +81,8 @@ class AcadosRtiBackend:
         io.p_in[:, 3:] = disturbance
         io.x0[:] = x0
         io.push()
-        n_iter = self.problem.config.rti_warmup_iterations if self._first else 1
+        config = self.problem.config
+        n_iter = config.rti_warmup_iterations if self._first else config.rti_iterations
         status = 0
         for _ in range(n_iter):
             status = self._solver.solve()

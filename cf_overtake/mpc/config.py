@@ -30,12 +30,83 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Mapping
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MPCConfig", "SolverName", "ModelName", "REPORT_Q", "REPORT_R"]
+__all__ = [
+    "MPCConfig",
+    "MPCPolicySettings",
+    "ExpertSettings",
+    "SettingsError",
+    "SolverName",
+    "ModelName",
+    "ObstaclePrediction",
+    "REPORT_Q",
+    "REPORT_R",
+    "check_settings",
+    "load_expert_settings",
+]
+
+
+class SettingsError(ValueError):
+    """A settings table or override that does not fit its schema; the message names
+    where it came from (file and table, or ``load_policy``) and the key."""
+
+
+def _default_of(f: Any) -> Any:
+    return f.default if f.default is not MISSING else f.default_factory()
+
+
+def _check_value(where: str, name: str, value: Any, default: Any) -> Any:
+    """``value`` converted to the type of ``default`` (bool, int, float, str or a tuple
+    of floats), or a :class:`SettingsError` naming ``where`` and ``name``."""
+
+    def wrong(kind: str) -> SettingsError:
+        return SettingsError(f"{where}: {name} must be {kind}, got {value!r}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise wrong("true or false (a boolean, not a string)")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong("an integer")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise wrong("a number")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise wrong("a string")
+        return value
+    if isinstance(default, tuple):
+        if isinstance(value, str | bytes) or not isinstance(value, list | tuple):
+            raise wrong("a list of numbers")
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+            raise wrong("a list of numbers")
+        return tuple(float(v) for v in value)
+    return value  # pragma: no cover - every field has one of the types above
+
+
+def check_settings(cls: type, table: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """Keys and value types of ``table`` checked against the dataclass ``cls``.
+
+    :param where: what to name in errors, e.g. ``"agents/mpc_expert.toml [mpc]"``.
+    :returns: the table with its values converted (lists to tuples, ints to floats).
+    :raises SettingsError: an unknown key (the valid ones listed) or a wrong type.
+    """
+    if not isinstance(table, Mapping):
+        raise SettingsError(f"{where} must be a table of settings, got {table!r}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise SettingsError(f"{where}: unknown setting(s) {unknown}; valid: {sorted(known)}")
+    return {k: _check_value(where, k, v, _default_of(known[k])) for k, v in table.items()}
+
 
 REPORT_Q: tuple[float, ...] = (
     120.0, 100.0, 100.0,
@@ -112,6 +183,9 @@ class MPCConfig:
     :param max_yaw_rate_radps: bound on the yaw-rate setpoint (rad/s).
     :param ipopt_max_iter: iteration cap for the IPOPT solvers (-).
     :param rti_warmup_iterations: RTI iterations on the first solve after a reset (-).
+    :param rti_iterations: RTI iterations on every later solve (-): 1 is the real-time
+        iteration; more converge further from a poor linearisation point (a teacher
+        labelling states another policy drove into, :mod:`cf_overtake.policies.iterated_mpc`).
     :param max_plan_reuse: how many steps a shifted plan may stand in for failed solves (-).
     """
 
@@ -128,6 +202,7 @@ class MPCConfig:
     solver: str = SolverName.ACADOS_RTI.value
     ipopt_max_iter: int = 200
     rti_warmup_iterations: int = 10
+    rti_iterations: int = 1
     max_plan_reuse: int = 5
     model: str = ModelName.ROTOR.value
     attitude_q_diag: tuple[float, ...] = ATTITUDE_Q
@@ -136,6 +211,9 @@ class MPCConfig:
     max_yaw_rate_radps: float = math.radians(90.0)
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = _check_value("MPCConfig", f.name, getattr(self, f.name), _default_of(f))
+            object.__setattr__(self, f.name, value)
         SolverName.parse(self.solver)
         try:
             ModelName(self.model)
@@ -145,6 +223,11 @@ class MPCConfig:
             ) from None
         if len(self.attitude_q_diag) != 9 or len(self.attitude_r_diag) != 4:
             raise ValueError("attitude_q_diag needs 9 weights and attitude_r_diag 4")
+        for name in ("rti_warmup_iterations", "rti_iterations", "ipopt_max_iter"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.max_plan_reuse < 0:
+            raise ValueError(f"max_plan_reuse must be >= 0, got {self.max_plan_reuse!r}")
         if not (isinstance(self.horizon, int) and self.horizon >= 1):
             raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -172,26 +255,146 @@ class MPCConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> MPCConfig:
-        """Build from a dict; unknown keys raise a ValueError listing the valid ones."""
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown MPC setting(s) {sorted(unknown)}; valid: {sorted(names)}")
-        d = dict(d)
-        for key in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag"):
-            if key in d:
-                d[key] = tuple(float(x) for x in d[key])
-        return cls(**d)
+    def from_dict(cls, d: Mapping[str, Any], where: str = "MPC settings") -> MPCConfig:
+        """Build from a dict; unknown keys and wrong types raise a :class:`SettingsError`
+        naming ``where`` and the key (the valid keys listed)."""
+        checked = check_settings(cls, d, where)
+        try:
+            return cls(**checked)
+        except ValueError as e:
+            raise SettingsError(f"{where}: {e}") from None
 
     @classmethod
     def from_toml(cls, path: str | Path, table: str = "mpc") -> MPCConfig:
         """Read the ``[table]`` of a TOML file (e.g. ``agents/mpc_expert.toml``)."""
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"MPC settings file {path} not found")
-        with path.open("rb") as f:
-            data = tomllib.load(f)
+        data = _read_toml(Path(path))
         if table not in data:
-            raise ValueError(f"{path} has no [{table}] table")
-        return cls.from_dict(data[table])
+            raise SettingsError(f"{path} has no [{table}] table")
+        return cls.from_dict(data[table], f"{path} [{table}]")
+
+
+class ObstaclePrediction(StrEnum):
+    """How the MPC policy predicts the other drone over the horizon."""
+
+    CONSTANT_VELOCITY = "constant_velocity"
+    """From the observed position and velocity (what a real flight can do)."""
+    PRIVILEGED = "privileged"
+    """The scenario's true motion (needs ``MPCPolicy.set_scenario``)."""
+
+    @classmethod
+    def parse(cls, name: str | ObstaclePrediction) -> ObstaclePrediction:
+        """The prediction called name; ValueError listing the available ones otherwise."""
+        try:
+            return cls(name)
+        except ValueError:
+            raise ValueError(
+                f"unknown obstacle prediction {name!r}; choose from {[p.value for p in cls]}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class MPCPolicySettings:
+    """How the MPC policy uses its MPC (the ``[policy]`` table of the expert's settings).
+
+    :param obstacle_prediction: ``"constant_velocity"`` (from the observation) or
+        ``"privileged"`` (the scenario's true motion).
+    :param compensate_delay: predict the state over the known action / observation delays.
+    :param disturbance_gain: per-step gain of the acceleration-disturbance estimate in
+        [0, 1] (0 = off).
+    :param disturbance_limit_mps2: bound on each component of that estimate (m/s^2).
+    """
+
+    obstacle_prediction: str = "constant_velocity"
+    compensate_delay: bool = True
+    disturbance_gain: float = 0.05
+    disturbance_limit_mps2: float = 3.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = _check_value(
+                "MPC policy settings", f.name, getattr(self, f.name), _default_of(f)
+            )
+            object.__setattr__(self, f.name, value)
+        ObstaclePrediction.parse(self.obstacle_prediction)
+        if not 0.0 <= self.disturbance_gain <= 1.0:
+            raise ValueError(f"disturbance_gain must lie in [0, 1], got {self.disturbance_gain!r}")
+        if not (math.isfinite(self.disturbance_limit_mps2) and self.disturbance_limit_mps2 >= 0):
+            raise ValueError(
+                "disturbance_limit_mps2 must be a finite acceleration >= 0 (m/s^2), "
+                f"got {self.disturbance_limit_mps2!r}"
+            )
+
+
+@dataclass(frozen=True)
+class ExpertSettings:
+    """An MPC expert's settings file: its ``[mpc]`` and ``[policy]`` tables, validated."""
+
+    mpc: MPCConfig = MPCConfig()
+    policy: MPCPolicySettings = MPCPolicySettings()
+
+    def with_overrides(
+        self, overrides: Mapping[str, Any], where: str = "load_policy option"
+    ) -> ExpertSettings:
+        """A copy with keyword overrides applied: names of :class:`MPCPolicySettings`
+        or :class:`MPCConfig` fields, checked like the file's keys.
+
+        :raises SettingsError: an unknown name (both tables' names listed) or a wrong type.
+        """
+        policy_names = {f.name for f in fields(MPCPolicySettings)}
+        mpc_names = {f.name for f in fields(MPCConfig)}
+        unknown = sorted(set(overrides) - policy_names - mpc_names)
+        if unknown:
+            raise SettingsError(
+                f"{where}: unknown MPC option(s) {unknown}; valid: [policy] "
+                f"{sorted(policy_names)} or [mpc] {sorted(mpc_names)}"
+            )
+        policy = {k: v for k, v in overrides.items() if k in policy_names}
+        mpc = {k: v for k, v in overrides.items() if k in mpc_names}
+        try:
+            return ExpertSettings(
+                mpc=self.mpc.with_(**check_settings(MPCConfig, mpc, where)) if mpc else self.mpc,
+                policy=replace(self.policy, **check_settings(MPCPolicySettings, policy, where)),
+            )
+        except SettingsError:
+            raise
+        except ValueError as e:
+            raise SettingsError(f"{where}: {e}") from None
+
+
+_TABLES = ("mpc", "policy")
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"MPC settings file {path} not found")
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SettingsError(f"{path} is not a valid TOML settings file: {e}") from None
+
+
+def load_expert_settings(path: str | Path) -> ExpertSettings:
+    """Read and validate an MPC expert's settings file (``[mpc]`` and ``[policy]``).
+
+    :raises SettingsError: not TOML, an unknown table or key, a wrong type, no ``[mpc]``
+        table (an empty file is not silently the defaults); the file and key are named.
+    :raises FileNotFoundError: no such file.
+    """
+    path = Path(path)
+    data = _read_toml(path)
+    unknown = sorted(set(data) - set(_TABLES))
+    if unknown:
+        raise SettingsError(
+            f"{path}: unknown table(s) {['[' + t + ']' for t in unknown]}; "
+            f"valid: {['[' + t + ']' for t in _TABLES]}"
+        )
+    if "mpc" not in data:
+        raise SettingsError(f"{path} has no [mpc] table (an MPC settings file needs one)")
+    mpc = MPCConfig.from_dict(data["mpc"], f"{path} [mpc]")
+    where = f"{path} [policy]"
+    policy_table = check_settings(MPCPolicySettings, data.get("policy", {}), where)
+    try:
+        return ExpertSettings(mpc, MPCPolicySettings(**policy_table))
+    except ValueError as e:
+        raise SettingsError(f"{where}: {e}") from None

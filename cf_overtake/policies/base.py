@@ -8,7 +8,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "PolicyDiagnostics"]
+__all__ = ["Policy", "PolicyDiagnostics", "ScenarioAware", "RecordsApplied", "ShadowExpert"]
 
 
 @dataclass
@@ -25,7 +25,8 @@ class PolicyDiagnostics:
     :param extra: anything else worth logging. The MPC adds ``solve_ms``, ``message``,
         ``disturbance_mps2``, ``model`` and ``plan_controls_physical`` (N, 4): its plan's
         controls in its model's units (RPM, or roll rad, pitch rad, yaw rate rad/s,
-        thrust N); the safety filter adds its intervention count.
+        thrust N), and ``obstacle_plan_m`` (N+1, 3): the obstacle positions it predicts
+        at the plan's stages (m); the safety filter adds its intervention count.
     """
 
     compute_ms: float = float("nan")
@@ -48,3 +49,35 @@ class Policy(Protocol):
     @property
     def diagnostics(self) -> PolicyDiagnostics:
         """Diagnostics of the last call to :meth:`act`."""
+
+
+# ---------------------------------------------------------------- optional capabilities
+@runtime_checkable
+class ScenarioAware(Protocol):
+    """A policy that wants the episode's scenario (privileged obstacle prediction).
+
+    Callers check ``isinstance(policy, ScenarioAware)`` once and, after each reset,
+    call ``policy.set_scenario(env.unwrapped.scenario)``.
+    """
+
+    def set_scenario(self, scenario: Any) -> None:
+        """The scenario of the coming episode."""
+
+
+@runtime_checkable
+class RecordsApplied(Protocol):
+    """A policy that can be told that another action than its own was sent."""
+
+    def record_applied(self, action: np.ndarray) -> None:
+        """``action`` (normalised, the env's action space) was sent after the last act."""
+
+
+@runtime_checkable
+class ShadowExpert(Policy, RecordsApplied, Protocol):
+    """What the safety filter needs of its expert: a policy that is told what was
+    applied and exposes its disturbance estimate and the env it acts in."""
+
+    disturbance_mps2: np.ndarray
+    """World-frame acceleration disturbance estimate (3,) (m/s^2)."""
+    env: Any
+    """The :class:`~cf_overtake.policies.mpc_policy.EnvSpec` it acts in."""

@@ -21,34 +21,39 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import StrEnum
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cf_overtake import quaternion as quat
 from cf_overtake.dynamics import QUAT, VEL
-from cf_overtake.envs.actions import AttitudeCommand, ControlMode, attitude_to_action, rpm_to_action
+from cf_overtake.envs.actions import (
+    AttitudeCommand,
+    ControlMode,
+    action_to_attitude,
+    action_to_rpm,
+    attitude_to_action,
+    rpm_to_action,
+)
 from cf_overtake.envs.observation import split_observation
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.mpc.attitude_model import ATT_VEL, attitude_state_from_full
-from cf_overtake.mpc.config import ModelName, MPCConfig
+from cf_overtake.mpc.config import (
+    ModelName,
+    MPCConfig,
+    MPCPolicySettings,
+    ObstaclePrediction,
+    load_expert_settings,
+)
 from cf_overtake.mpc.controller import MPC
 from cf_overtake.mpc.solution import MPCSolution
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import PolicyDiagnostics
 
-__all__ = ["MPCPolicy", "ObstaclePrediction", "EnvSpec"]
-
-
-class ObstaclePrediction(StrEnum):
-    """How the policy predicts the other drone over the horizon."""
-
-    CONSTANT_VELOCITY = "constant_velocity"
-    """From the observed position and velocity (what a real flight can do)."""
-    PRIVILEGED = "privileged"
-    """The scenario's true motion (needs :meth:`MPCPolicy.set_scenario`)."""
+__all__ = ["MPCPolicy", "ObstaclePrediction", "EnvSpec", "load_mpc_policy"]
 
 
 @dataclass(frozen=True)
@@ -69,7 +74,7 @@ class EnvSpec:
     params: CrazyflieParams = DEFAULT_PARAMS
 
     @classmethod
-    def from_env_config(cls, env_config: dict[str, Any] | None) -> EnvSpec:
+    def from_env_config(cls, env_config: Mapping[str, Any] | None) -> EnvSpec:
         """From the keyword arguments given to the env (unrelated keys are ignored)."""
         cfg = env_config or {}
         return cls(
@@ -102,8 +107,12 @@ class MPCPolicy:
         disturbance_gain: float = 0.05,
         disturbance_limit_mps2: float = 3.0,
     ) -> None:
-        if not 0.0 <= disturbance_gain <= 1.0:
-            raise ValueError(f"disturbance_gain must lie in [0, 1], got {disturbance_gain!r}")
+        self.settings = MPCPolicySettings(
+            obstacle_prediction=ObstaclePrediction.parse(prediction).value,
+            compensate_delay=compensate_delay,
+            disturbance_gain=float(disturbance_gain),
+            disturbance_limit_mps2=float(disturbance_limit_mps2),
+        )
         self.env = env or EnvSpec()
         # The plan's model follows the env's control mode: rotor speeds are planned with
         # the report's model, attitude setpoints with the attitude-controlled drone
@@ -111,16 +120,10 @@ class MPCPolicy:
         # every seed episode: the onboard PID lags the plan by ~0.15 s).
         model = ModelName.ATTITUDE if self.env.control is ControlMode.ATTITUDE else ModelName.ROTOR
         self.config = (config or MPCConfig()).with_(dt_s=self.env.control_dt_s, model=model.value)
-        try:
-            self.prediction = ObstaclePrediction(prediction)
-        except ValueError:
-            raise ValueError(
-                f"unknown obstacle prediction {prediction!r}; "
-                f"choose from {[p.value for p in ObstaclePrediction]}"
-            ) from None
-        self.compensate_delay = compensate_delay
-        self.disturbance_gain = float(disturbance_gain)
-        self.disturbance_limit_mps2 = float(disturbance_limit_mps2)
+        self.prediction = ObstaclePrediction(self.settings.obstacle_prediction)
+        self.compensate_delay = self.settings.compensate_delay
+        self.disturbance_gain = self.settings.disturbance_gain
+        self.disturbance_limit_mps2 = self.settings.disturbance_limit_mps2
         self.mpc = MPC(self.config, self.env.params)
         self._problem = self.mpc.problem
         self._model_step = self._problem.dynamics  # F(x, du, d), the plan's own model
@@ -152,10 +155,43 @@ class MPCPolicy:
         """The scenario of the coming episode (used by privileged prediction)."""
         self._scenario = scenario
 
+    @classmethod
+    def from_settings(
+        cls, config: MPCConfig, settings: MPCPolicySettings, env: EnvSpec | None = None
+    ) -> MPCPolicy:
+        """The policy of validated settings (see ``load_expert_settings``)."""
+        return cls(
+            config,
+            env,
+            prediction=settings.obstacle_prediction,
+            compensate_delay=settings.compensate_delay,
+            disturbance_gain=settings.disturbance_gain,
+            disturbance_limit_mps2=settings.disturbance_limit_mps2,
+        )
+
     @property
     def diagnostics(self) -> PolicyDiagnostics:
         """Compute time, status and plan of the last action."""
         return self._diag
+
+    def record_applied(self, action: np.ndarray) -> None:
+        """``action`` (normalised, in the env's action space), not this policy's own,
+        was sent to the env after the last :meth:`act`.
+
+        The delay compensation and the disturbance estimate use the controls the policy
+        believes it sent; when another policy's action is applied (a safety filter, a
+        DAgger rollout), that belief is corrected here. Rotor-speed actions become rotor
+        speeds (RPM), attitude actions the attitude model's (roll, pitch, yaw rate, thrust).
+        """
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 4 finite numbers, got {action!r}")
+        if self._problem.is_rotor:
+            u = action_to_rpm(a, self.env.params)
+        else:
+            c = action_to_attitude(a, self.env.params)
+            u = np.array([c.roll_rad, c.pitch_rad, c.yaw_rate_radps, c.thrust_n])
+        self._sent[-1] = np.asarray(u, dtype=np.float64)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The normalised action (float32, 4) for this observation."""
@@ -188,6 +224,7 @@ class MPCPolicy:
                 "disturbance_mps2": self.disturbance_mps2.copy(),
                 "model": self._problem.model.value,
                 "plan_controls_physical": sol.controls,
+                "obstacle_plan_m": obstacle,
             },
         )
         return action
@@ -251,3 +288,20 @@ class MPCPolicy:
         roll, pitch, yaw_rate, thrust = (float(v) for v in sol.u0)
         command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
         return np.clip(attitude_to_action(command, params), -1.0, 1.0)
+
+
+def load_mpc_policy(
+    path: str | Path, env_config: Mapping[str, Any] | None = None, **overrides: Any
+) -> MPCPolicy:
+    """The MPC expert of a settings file (``[mpc]`` and ``[policy]`` tables).
+
+    :param env_config: the env's keyword arguments (control mode, period, delays, params).
+    :param overrides: ``[policy]`` or ``[mpc]`` names, checked like the file's keys.
+    :raises SettingsError: a bad file, an unknown option or a wrong type (file and key named).
+    """
+    settings = load_expert_settings(path)
+    if overrides:
+        settings = settings.with_overrides(overrides, f"load_policy option for {path}")
+    return MPCPolicy.from_settings(
+        settings.mpc, settings.policy, EnvSpec.from_env_config(env_config)
+    )

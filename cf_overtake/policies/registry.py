@@ -1,29 +1,58 @@
-"""``load_policy``: a policy by name or path, built for a given env configuration."""
+"""``load_policy``: a policy by name or path, built for a given env (or its configuration).
+
+The student's MPC safety filter is put around the student here, so neither the
+student nor the filter module needs the registry.
+"""
 
 from __future__ import annotations
 
-import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
-from cf_overtake.mpc.config import MPCConfig
+from cf_overtake.mpc.config import SettingsError
+from cf_overtake.policies.agents import EXPERT_SETTINGS_FILE, agents_dir
 from cf_overtake.policies.base import Policy
 
-__all__ = ["load_policy", "agents_dir", "POLICY_NAMES"]
+__all__ = ["load_policy", "agents_dir", "env_config_of", "POLICY_NAMES", "FILTER_OPTIONS"]
 
-POLICY_NAMES = {"mpc": "mpc_expert.toml", "nn": "student.zip"}
+POLICY_NAMES = {"mpc": EXPERT_SETTINGS_FILE, "nn": "student.zip"}
 """Names :func:`load_policy` knows, and their files in ``agents/``."""
 
+POLICY_SUFFIXES = (".toml", ".zip")
+"""File kinds :func:`load_policy` loads: MPC settings, saved students."""
 
-def agents_dir() -> Path:
-    """The ``agents/`` folder: inside the installed package, or at the repository root."""
-    package = Path(__file__).resolve().parents[1]
-    for candidate in (package / "agents", package.parent / "agents"):
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError(
-        f"the agents/ folder was found neither in {package} nor in {package.parent}; "
-        "reinstall cf-overtake (`make install`) or run from a checkout of the repository"
+FILTER_OPTIONS = ("safety_filter", "filter_options")
+"""Student options that put the MPC safety filter around it (see :func:`load_policy`)."""
+
+_STUDENT_OPTIONS = ("plan_steps",)
+
+
+@runtime_checkable
+class ConfiguredEnv(Protocol):
+    """An env that reports the keyword arguments it was built with (``CfOvertakeEnv``)."""
+
+    @property
+    def config(self) -> Mapping[str, Any]:
+        """Its keyword arguments."""
+
+
+def env_config_of(env: Any) -> dict[str, Any]:
+    """The env configuration of ``env``: a dict of env keyword arguments as given, or a
+    Gymnasium env (wrapped or not) whose unwrapped env reports its ``config``.
+
+    :raises TypeError: anything else.
+    """
+    if env is None:
+        return {}
+    if isinstance(env, Mapping):
+        return dict(env)
+    unwrapped = getattr(env, "unwrapped", env)
+    if isinstance(unwrapped, ConfiguredEnv):
+        return dict(unwrapped.config)
+    raise TypeError(
+        "load_policy needs the env (e.g. gym.make('CfOvertake-v0', ...)) or a dict of its "
+        f"keyword arguments, got {type(env).__name__}"
     )
 
 
@@ -36,6 +65,9 @@ def _resolve(name_or_path: str | Path) -> Path:
             raise FileNotFoundError(f"policy {key!r} expects {path}, which is missing: {hint}")
         return path
     path = Path(name_or_path)
+    if path.suffix in POLICY_SUFFIXES and not path.is_file():
+        kind = "MPC settings" if path.suffix == ".toml" else "student"
+        raise FileNotFoundError(f"{kind} file {path} not found")
     if not path.is_file():
         raise ValueError(
             f"unknown policy {key!r}: use one of {sorted(POLICY_NAMES)}, an MPC settings "
@@ -44,37 +76,72 @@ def _resolve(name_or_path: str | Path) -> Path:
     return path
 
 
-def load_mpc_policy(path: Path, env_config: dict[str, Any] | None, **overrides: Any) -> Policy:
+def load_mpc_policy(path: Path, env_config: Mapping[str, Any] | None, **overrides: Any) -> Policy:
     """The MPC expert from a settings file ([mpc] and [policy] tables)."""
-    from cf_overtake.policies.mpc_policy import EnvSpec, MPCPolicy
+    from cf_overtake.policies.mpc_policy import load_mpc_policy as load
 
-    with path.open("rb") as f:
-        data = tomllib.load(f)
-    config = MPCConfig.from_dict(data.get("mpc", {}))
-    policy_cfg = {**data.get("policy", {}), **overrides}
-    return MPCPolicy(
-        config,
-        EnvSpec.from_env_config(env_config),
-        prediction=policy_cfg.get("obstacle_prediction", "constant_velocity"),
-        compensate_delay=bool(policy_cfg.get("compensate_delay", True)),
-        disturbance_gain=float(policy_cfg.get("disturbance_gain", 0.05)),
-    )
+    student_only = sorted(set(overrides) & {*FILTER_OPTIONS, *_STUDENT_OPTIONS})
+    if student_only:
+        raise SettingsError(
+            f"load_policy option(s) {student_only} apply to a student (.zip / 'nn'), "
+            f"not to the MPC expert {path}"
+        )
+    return load(path, env_config, **overrides)
 
 
-def load_policy(
-    name_or_path: str | Path, env_config: dict[str, Any] | None = None, **overrides: Any
-) -> Policy:
-    """A policy for an env built with ``env_config`` (its keyword arguments).
+def _load_student(path: Path, env_config: dict[str, Any], **overrides: Any) -> Policy:
+    """The student; with ``safety_filter=True`` inside the MPC safety filter, whose expert
+    (``agents/mpc_expert.toml``) takes the MPC options and whose own arguments are
+    ``filter_options``."""
+    from cf_overtake.policies.student import load_student_policy
+
+    filtered = overrides.pop("safety_filter", False)
+    if not isinstance(filtered, bool):
+        raise SettingsError(f"safety_filter must be true or false, got {filtered!r}")
+    filter_options = overrides.pop("filter_options", None) or {}
+    if not isinstance(filter_options, Mapping):
+        raise SettingsError(f"filter_options must be a dict, got {filter_options!r}")
+    if filter_options and not filtered:
+        raise SettingsError("filter_options configure the safety filter: add safety_filter=True")
+    student_options = {k: overrides.pop(k) for k in _STUDENT_OPTIONS if k in overrides}
+    if overrides and not filtered:
+        raise SettingsError(
+            f"{sorted(overrides)} configure the MPC; the student alone has no use for "
+            "them (add safety_filter=True / --filter to give them to its safety filter)"
+        )
+    student = load_student_policy(path, env_config, **student_options)
+    if not filtered:
+        return student
+    from cf_overtake.policies.safety_filter import SafetyFilter
+    from cf_overtake.policies.student import StudentPolicy
+
+    expert_env = dict(env_config)
+    if isinstance(student, StudentPolicy):
+        expert_env["control"] = student.control.value
+    expert = load_mpc_policy(agents_dir() / EXPERT_SETTINGS_FILE, expert_env, **overrides)
+    return SafetyFilter(student, expert, **dict(filter_options))
+
+
+def load_policy(name_or_path: str | Path, env: Any = None, **overrides: Any) -> Policy:
+    """A policy for the env ``env``.
 
     :param name_or_path: ``"mpc"`` (the expert, ``agents/mpc_expert.toml``), ``"nn"`` (the
         shipped student, ``agents/student.zip``), or a path to either kind of file.
-    :param overrides: policy options, e.g. ``obstacle_prediction="privileged"``.
+    :param env: the env itself (``gym.make(...)``, wrapped or not: its configuration is
+        read from it) or a dict of the env's keyword arguments; None: the defaults.
+    :param overrides: policy options. MPC: ``[policy]`` / ``[mpc]`` names of its settings
+        file (e.g. ``obstacle_prediction="privileged"``). Student: ``plan_steps``;
+        ``safety_filter=True`` wraps it in the MPC safety filter
+        (:mod:`cf_overtake.policies.safety_filter`), whose expert then takes the MPC
+        options and whose arguments are ``filter_options`` (a dict).
+    :raises SettingsError: an unknown option or a wrong type, naming it.
+    :raises FileNotFoundError: a policy file that does not exist.
+    :raises ValueError: an unknown policy name.
     """
+    env_config = env_config_of(env)
     path = _resolve(name_or_path)
     if path.suffix == ".toml":
         return load_mpc_policy(path, env_config, **overrides)
     if path.suffix == ".zip":
-        from cf_overtake.policies.student import load_student_policy
-
-        return load_student_policy(path, env_config, **overrides)
+        return _load_student(path, env_config, **overrides)
     raise ValueError(f"cannot load a policy from {path}: expected .toml (MPC) or .zip (student)")

@@ -42,8 +42,13 @@ from cf_overtake import quaternion as quat
 from cf_overtake.dynamics import QUAT, rk4_step
 from cf_overtake.envs.actions import ControlMode, action_to_rpm, rpm_to_action
 from cf_overtake.envs.observation import build_observation, split_observation
-from cf_overtake.policies.base import Policy, PolicyDiagnostics
-from cf_overtake.policies.iterated_mpc import reset_solver_memory
+from cf_overtake.policies.base import (
+    Policy,
+    PolicyDiagnostics,
+    RecordsApplied,
+    ScenarioAware,
+    ShadowExpert,
+)
 from cf_overtake.policies.mpc_policy import EnvSpec
 
 __all__ = ["SafetyFilter", "FilterRollout", "record_applied_action", "predict_positions"]
@@ -59,19 +64,12 @@ class FilterRollout(StrEnum):
 
 
 def record_applied_action(expert: Any, action: np.ndarray) -> None:
-    """Tell a shadow MPC expert that ``action`` (normalised rotor speeds), not its own
-    first control, was sent this step.
-
-    :class:`~cf_overtake.policies.mpc_policy.MPCPolicy` predicts over the delay and
-    estimates its disturbance from the rotor speeds it believes it sent; when another
-    policy's action is applied, that belief must be corrected, else both go wrong.
-    Attitude-mode actions have no exact rotor-speed equivalent and leave the expert as is.
-    """
-    env = getattr(expert, "env", None)
-    sent = getattr(expert, "_sent", None)
-    if sent is None or env is None or env.control is not ControlMode.ROTOR_SPEEDS:
-        return
-    sent[-1] = action_to_rpm(action, env.params)
+    """Tell a shadow expert that ``action`` (normalised), not its own first control, was
+    sent this step: :meth:`MPCPolicy.record_applied
+    <cf_overtake.policies.mpc_policy.MPCPolicy.record_applied>` for policies that have it
+    (:class:`~cf_overtake.policies.base.RecordsApplied`), nothing for others."""
+    if isinstance(expert, RecordsApplied):
+        expert.record_applied(action)
 
 
 def predict_positions(
@@ -116,8 +114,13 @@ class SafetyFilter:
         envelope_factor: float = 1.5,
         rollout: str | FilterRollout = FilterRollout.STUDENT,
     ) -> None:
+        if not isinstance(expert, ShadowExpert):
+            raise TypeError(
+                "the safety filter's expert must be an MPC policy (act, reset, diagnostics, "
+                f"record_applied, disturbance_mps2, env), got {type(expert).__name__}"
+            )
         self.student, self.expert = student, expert
-        self.env = env or getattr(expert, "env", None) or EnvSpec()
+        self.env = env or expert.env
         if self.env.control is not ControlMode.ROTOR_SPEEDS:
             raise ValueError(
                 "the safety filter predicts with rotor speeds: use control='rotor_speeds'"
@@ -134,7 +137,7 @@ class SafetyFilter:
         self.separation_margin_m = float(separation_margin_m)
         self.bound_margin_m = float(bound_margin_m)
         self.rollout = FilterRollout(rollout)
-        self._network = getattr(student, "network", None)
+        self._network = getattr(student, "network", None)  # only the student's rollout
         if self.rollout is FilterRollout.STUDENT and self._network is None:
             raise ValueError("rollout='student' needs a student with a `network`; use 'hold'")
         params = self.env.params
@@ -148,6 +151,7 @@ class SafetyFilter:
         self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
         self._hover_action = rpm_to_action(np.full(4, params.hover_rpm), params)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._n_pending, 1))
+        self._expert_wants_scenario = isinstance(expert, ScenarioAware)
         self.interventions = 0
         self.steps = 0
         self._diag = PolicyDiagnostics()
@@ -158,7 +162,6 @@ class SafetyFilter:
         """New episode: both policies reset, the counts zeroed, hover assumed in flight."""
         self.student.reset()
         self.expert.reset()
-        reset_solver_memory(self.expert)
         self._sent.clear()
         for _ in range(self._n_pending):
             self._sent.append(self._hover_action)
@@ -168,7 +171,7 @@ class SafetyFilter:
 
     def set_scenario(self, scenario: Any) -> None:
         """Passed on to the expert (privileged obstacle prediction)."""
-        if hasattr(self.expert, "set_scenario"):
+        if self._expert_wants_scenario:
             self.expert.set_scenario(scenario)
 
     @property
@@ -186,14 +189,12 @@ class SafetyFilter:
         t0 = time.perf_counter()
         expert_action = np.asarray(self.expert.act(obs), dtype=np.float32)
         expert_diag = self.expert.diagnostics
-        if expert_diag.status != "ok":
-            reset_solver_memory(self.expert)  # else one failure can stick (iterated_mpc)
         t1 = time.perf_counter()
         candidate = self.student.act(obs)
         min_sep, safe = self.check(obs, candidate)
         if safe:
             action = candidate
-            record_applied_action(self.expert, action)
+            self.expert.record_applied(action)
         else:
             action = expert_action
             self.interventions += 1
@@ -227,7 +228,7 @@ class SafetyFilter:
         x[QUAT] = quat.normalize(x[QUAT])
         target = parts["target"]
         p_obst, v_obst = parts["obstacle_pos"], parts["obstacle_vel"]
-        d = np.asarray(getattr(self.expert, "disturbance_mps2", np.zeros(3)), dtype=np.float64)
+        d = np.asarray(self.expert.disturbance_mps2, dtype=np.float64)
         queue = deque(np.asarray(a, dtype=np.float64) for a in self._sent)
         queue.append(np.asarray(candidate, dtype=np.float64))
         dt = self.env.control_dt_s
