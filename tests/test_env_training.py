@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import gymnasium as gym
 import numpy as np
 
@@ -14,7 +12,7 @@ def test_sb3_ppo_runs_a_few_thousand_steps() -> None:
     import torch
     from stable_baselines3 import PPO
 
-    torch.set_num_threads(1)  # FACTS.md §4: 2 threads spin-wait on these machines
+    torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines (docs/mpc.md §6)
     env = gym.make("CfOvertake-v0", scenario="random")
     model = PPO(
         "MlpPolicy",
@@ -26,9 +24,7 @@ def test_sb3_ppo_runs_a_few_thousand_steps() -> None:
         seed=0,
         device="cpu",
     )
-    start = time.perf_counter()
-    model.learn(total_timesteps=3072)
-    assert time.perf_counter() - start < 60
+    model.learn(total_timesteps=3072)  # its wall time: scripts/benchmark.py, not a test
     assert model.num_timesteps >= 3072
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)

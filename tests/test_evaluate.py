@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -10,19 +9,11 @@ import pytest
 
 from cf_overtake.evaluate import EvalConfig, evaluate
 
-REPO = Path(__file__).resolve().parents[1]
 
-
-def _script(name: str):  # noqa: ANN202
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_evaluation_json_has_its_keys_and_sane_values(tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_evaluation_json_has_its_keys_and_sane_values(tmp_path: Path, load_script) -> None:
     out = tmp_path / "eval.json"
-    code = _script("evaluate").main(
+    code = load_script("evaluate").main(
         ["--policy", "mpc", "--scenario", "seed", "--episodes", "2", "--workers", "2",
          "--json", str(out), "--quiet"]
     )  # fmt: skip
@@ -37,6 +28,7 @@ def test_evaluation_json_has_its_keys_and_sane_values(tmp_path: Path) -> None:
     assert metrics["min_separation_m"]["min"] > 0.138
 
 
+@pytest.mark.slow
 def test_figures_and_video_of_a_representative_episode(tmp_path: Path) -> None:
     config = EvalConfig(policy="mpc", scenario="crossing", episodes=1, workers=1)
     metrics = evaluate(config, plots_dir=tmp_path / "plots", video_path=tmp_path / "ep.mp4",
@@ -48,8 +40,10 @@ def test_figures_and_video_of_a_representative_episode(tmp_path: Path) -> None:
     assert (tmp_path / "ep.mp4").stat().st_size > 10_000
 
 
-def test_bad_policy_name_exits_with_a_message(capsys: pytest.CaptureFixture[str]) -> None:
-    assert _script("evaluate").main(["--policy", "nope", "--episodes", "1", "--quiet"]) == 2
+def test_bad_policy_name_exits_with_a_message(
+    capsys: pytest.CaptureFixture[str], load_script
+) -> None:
+    assert load_script("evaluate").main(["--policy", "nope", "--episodes", "1", "--quiet"]) == 2
     assert "unknown policy 'nope'" in capsys.readouterr().err
 
 

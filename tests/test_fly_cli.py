@@ -155,6 +155,7 @@ def test_a_policy_that_fails_to_build_is_a_one_line_error(capsys) -> None:
     assert "could not load policy 'mpc': ImportError" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", ["mpc", "nn"])
 def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_path: Path) -> None:
     _require_load_policy(policy)
@@ -183,6 +184,7 @@ def test_fly_sim_fast_flies_the_seed_scenario_to_the_target(policy: str, tmp_pat
     assert summary["counters"]["geofence"] == 0
 
 
+@pytest.mark.slow
 def test_fault_campaign_with_the_mpc_every_case_ends_safely(tmp_path: Path) -> None:
     _require_load_policy()
     out = tmp_path / "faults.json"

@@ -21,7 +21,7 @@ from cflib.crazyflie.log import Log, LogConfig
 from cflib.crazyflie.param import Param
 from cflib.crazyflie.supervisor import Supervisor
 from cflib.utils.callbacks import Caller
-from test_hardware_doubles import HoverPolicy
+from doubles import HoverPolicy
 
 from cf_overtake import quaternion as quat
 from cf_overtake.envs.scenarios import make_scenario

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_hardware_doubles import GoToPolicy
+from doubles import GoToPolicy
 
 from cf_overtake.dynamics import hover_state
 from cf_overtake.envs.actions import action_to_attitude
@@ -212,6 +212,7 @@ def test_fault_plans_are_named_and_unknown_names_listed() -> None:
         fault_plan("solar_flare", rng)
 
 
+@pytest.mark.slow
 def test_every_fault_ends_landed_or_stopped_without_geofence_breach() -> None:
     results = run_fault_campaign(
         GoToPolicy(),

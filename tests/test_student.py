@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -85,20 +84,6 @@ def test_load_policy_of_a_zip_is_a_student_policy_acting_in_the_box(saved_studen
     assert np.all(np.abs(action) <= 1.0)
     assert policy.diagnostics.status == "ok" and policy.diagnostics.compute_ms > 0
     assert policy.control == "rotor_speeds"  # fly.py reads the policy's control mode
-
-
-def test_batch_one_act_takes_microseconds(saved_student: Path) -> None:
-    """A loose bound (the machine is shared): the benchmark measures the real figure."""
-    policy = load_student_policy(saved_student)
-    obs = _observations(32)
-    for o in obs:
-        policy.act(o)
-    t0 = time.perf_counter()
-    for _ in range(50):
-        for o in obs:
-            policy.act(o)
-    per_call_us = 1e6 * (time.perf_counter() - t0) / (50 * len(obs))
-    assert per_call_us < 100.0
 
 
 def test_bad_observations_and_mismatched_envs_raise(saved_student: Path) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -15,7 +14,6 @@ from cf_overtake.benchmark_policy import run_policy_benchmark, time_policy
 from cf_overtake.policies.canonical import CANONICAL_SIZE
 
 torch.set_num_threads(1)  # FACTS.md §4
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +48,10 @@ def test_policy_benchmark_reports_its_keys_from_one_run(student_zip: Path, tmp_p
     assert saved["mpc_ms"]["calls"] == 15 and saved["ipopt_seed_ms"]["calls"] == 2
 
 
-def test_benchmark_script_has_a_policy_subcommand(student_zip: Path, tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location("benchmark", REPO / "scripts" / "benchmark.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+def test_benchmark_script_has_a_policy_subcommand(
+    student_zip: Path, tmp_path: Path, load_script
+) -> None:
+    module = load_script("benchmark")
     out = tmp_path / "b.json"
     code = module.main(["policy", "--json", str(out), "--student", str(student_zip), "--quick"])
     assert code == 0
