@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from cf_overtake import quaternion as quat
-from cf_overtake.envs.actions import AttitudeCommand, ControlMode
+from cf_overtake.envs.actions import AttitudeCommand, ControlMode, world_to_heading
 from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.control import HoverController, level_hover
@@ -471,8 +471,7 @@ class _Flight:
             yaw = 0.0
             if self.last_state is not None:
                 yaw = float(quat.to_euler(self.last_state[3:7])[2])
-            c, s = math.cos(yaw), math.sin(yaw)
-            ah, ahy = c * b.brake_x + s * b.brake_y, -s * b.brake_x + c * b.brake_y
+            ah, ahy = world_to_heading(b.brake_x, b.brake_y, yaw)
             tilt = self.config.blind_brake_tilt_rad
             pitch, roll = tilt * ah, -tilt * ahy
         thrust = self.hover_thrust_n * (b.thrust_factor if tau < b.accel_s else 1.0)
