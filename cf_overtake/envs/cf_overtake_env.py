@@ -262,6 +262,10 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         ):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(terminate_on_success, bool | np.bool_):
+            raise ValueError(
+                f"terminate_on_success must be True or False, got {terminate_on_success!r}"
+            )
         self.terminate_on_success = bool(terminate_on_success)
         self._reward_config = RewardConfig(success_bonus, collision_penalty, crash_penalty)
 
@@ -377,8 +381,17 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
             )
         spec = options.pop("scenario", self._scenario_spec)
-        jitter_m = float(options.pop("jitter_m", self._start_jitter_m))
-        self._scenario = _make_scenario(spec, jitter_m, options, self.np_random)
+        jitter_m = options.pop("jitter_m", self._start_jitter_m)
+        if isinstance(jitter_m, bool) or not isinstance(jitter_m, int | float):
+            raise ValueError(f"reset option jitter_m must be a number (m), got {jitter_m!r}")
+        if not (math.isfinite(jitter_m) and jitter_m >= 0):
+            raise ValueError(f"reset option jitter_m must be finite and >= 0 (m), got {jitter_m!r}")
+        if "name" in options and not isinstance(options["name"], str):
+            raise ValueError(
+                f"reset option name must be a string (a label), got {options['name']!r}"
+            )
+        self._scenario = _make_scenario(spec, float(jitter_m), options, self.np_random)
+        self._check_reachable(self._scenario)
         if self._randomization.active:
             self._physical_params = self._randomization.sample(self.params, self.np_random)
             scene.set_physical_params(self._model, self._ids, self._physical_params)
@@ -492,6 +505,25 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._view.close()
             self._view = None
 
+    def _check_reachable(self, scenario: Scenario) -> None:
+        """Refuse an episode that is lost before it starts: a start inside the other
+        drone's keep-out, or the other drone parked with the target inside its keep-out."""
+        keep_out = self.params.safety_radius_m
+        start_gap = math.dist(scenario.start_m, scenario.obstacle_start_m)
+        if start_gap < keep_out:
+            raise ValueError(
+                f"scenario {scenario.name!r}: the start {scenario.start_m} is {start_gap:.3f} m "
+                f"from the other drone, inside its keep-out 3d = {keep_out:.3f} m (the episode "
+                "would begin in collision): move start_m or obstacle_start_m"
+            )
+        end_gap = math.dist(scenario.target_m, scenario.obstacle_end_m)
+        if end_gap < keep_out:
+            raise ValueError(
+                f"scenario {scenario.name!r}: the other drone parks at {scenario.obstacle_end_m}, "
+                f"{end_gap:.3f} m from the target, inside its keep-out 3d = {keep_out:.3f} m "
+                "(the target cannot be reached): move target_m or the obstacle's path"
+            )
+
     # ------------------------------------------------------------------ physics
     def _actuate(self, action: np.ndarray) -> list[float]:
         """Run the physics for one control step; return the mean rotor speeds (RPM, 4)."""
@@ -543,7 +575,10 @@ def _make_scenario(
     if isinstance(spec, Scenario):
         return spec.with_overrides(**overrides) if overrides else spec
     if isinstance(spec, str):
-        return make_scenario(spec, rng, jitter_m=jitter_m, **overrides)
+        overrides = dict(overrides)
+        label = overrides.pop("name", None)  # make_scenario's own first argument is the name
+        scenario = make_scenario(spec, rng, jitter_m=jitter_m, **overrides)
+        return scenario if label is None else scenario.with_overrides(name=label)
     raise TypeError(f"scenario must be a name or a Scenario, got {spec!r}")
 
 

@@ -25,6 +25,7 @@ reward_crash       -crash_penalty on leaving the position bounds or touching the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,6 +83,17 @@ class RewardConfig:
     success_bonus: float = 100.0
     collision_penalty: float = 100.0
     crash_penalty: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("success_bonus", "collision_penalty", "crash_penalty"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(
+                    f"{name} must be a finite number >= 0 (a bonus or penalty size), got {value!r}"
+                )
+            object.__setattr__(self, name, float(value))
 
 
 def stage_cost_terms(
