@@ -1,0 +1,588 @@
+"""CfOvertake-v0 as a native batched Gymnasium ``VectorEnv``: N worlds stepped together.
+
+``gym.make_vec("CfOvertake-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+returns :class:`CfOvertakeVectorEnv`. The N drones are the simulations of one
+``mujoco.batch.Batch`` (MuJoCo >= 4), stepped ``n_substeps`` at a time on a thread pool;
+in ``attitude`` mode every world carries its onboard PID in its ``userdata`` row and
+MuJoCo runs it inside each substep (:mod:`cf_overtake.envs.attitude_native`).
+Observations, rewards and events are NumPy operations over all worlds, with the single
+env's formulas in the single env's order, so world i reproduces
+:class:`~cf_overtake.envs.cf_overtake_env.CfOvertakeEnv` seeded with ``seed + i`` and
+given the same actions (tests/test_vector_env.py: <= 1e-9).
+
+Everything the single env takes is accepted here with the same meaning (scenarios,
+jitter, domain randomisation, motor lag, action / observation delay, observation
+noise, both control modes, success and penalty settings). Per world and only at its
+reset, Python draws the scenario (:func:`~cf_overtake.envs.scenarios.make_scenario`) and
+the randomised parameters from that world's generator, as the single env does;
+observation noise, when enabled, is drawn per world and step from the same generator.
+
+Autoreset follows Gymnasium: ``autoreset_mode="NextStep"`` (default; the step after a
+world ends returns its reset observation, reward 0) or ``"SameStep"`` (the reset
+observation at once, the last one in ``info["final_obs"]``, its info in
+``info["final_info"]``). Episodes are truncated at ``max_episode_steps``.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from cf_overtake.envs import model as scene
+from cf_overtake.envs.actions import MAX_TILT_RAD, MAX_YAW_RATE_RADPS, ControlMode
+from cf_overtake.envs.attitude_controller import AttitudeController, controller_userdata
+from cf_overtake.envs.attitude_native import USERDATA_LAYOUT, install_callback
+from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
+from cf_overtake.envs.events import EventDetector
+from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, rotate_scalars
+from cf_overtake.envs.realism import DelayLine, DomainRandomization, ObservationNoise
+from cf_overtake.envs.registration import MAX_EPISODE_STEPS
+from cf_overtake.envs.rewards import (
+    COST_NORMALISER,
+    REWARD_KEYS,
+    STAGE_Q,
+    STAGE_R_PER_KRPM2,
+    RewardConfig,
+)
+from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
+
+__all__ = ["CfOvertakeVectorEnv"]
+
+mujoco = scene.mujoco
+
+_Q = tuple(STAGE_Q.tolist())
+_ACTION_TOLERANCE = 1.0 + 1e-6
+_RESET_OPTIONS = ("scenario", "jitter_m", *scenario_field_names())
+_RANDOMISED_FIELDS = ("body_mass", "body_inertia", "actuator_gainprm", "actuator_gear")
+_INFO_KEYS = (
+    "ego_state",
+    "obstacle_pos",
+    "obstacle_vel",
+    "target_pos",
+    "rotor_rpm",
+    "time_s",
+    "separation_m",
+    "distance_to_target_m",
+    "is_success",
+    "collision",
+    "out_of_bounds",
+    "floor_contact",
+    *REWARD_KEYS,
+)
+
+
+def _batch_class() -> Any:
+    try:
+        from mujoco.batch import Batch
+    except ImportError:  # MuJoCo < 4
+        raise ImportError(
+            f"the batched CfOvertake env needs mujoco>=4.0 (mujoco.batch); found "
+            f"{mujoco.__version__}. Upgrade mujoco, or use gym.make_vec(..., "
+            "vectorization_mode='sync')"
+        ) from None
+    return Batch
+
+
+class CfOvertakeVectorEnv(VectorEnv):
+    """``num_envs`` CfOvertake-v0 worlds in one batched MuJoCo simulation.
+
+    :param num_envs: number of worlds N.
+    :param num_threads: threads of the batch (the caller's included); None: one per
+        CPU, at most N.
+    :param max_episode_steps: truncation length (control steps), as the registration's.
+    :param autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (see module doc).
+    :param env_kwargs: the single env's keyword arguments (scenario, control, delays,
+        noise, randomize, ...), validated by building one single env.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        num_threads: int | None = None,
+        max_episode_steps: int = MAX_EPISODE_STEPS,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        **env_kwargs: Any,
+    ) -> None:
+        if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
+            raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        if not (isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1):
+            raise ValueError(f"max_episode_steps must be >= 1 steps, got {max_episode_steps!r}")
+        mode = AutoresetMode(autoreset_mode)
+        if mode is AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode must be 'NextStep' or 'SameStep'")
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError("the batched env does not render; use gym.make for videos")
+        Batch = _batch_class()
+        # The single env validates the arguments and holds the scene, settings and the
+        # scratch MjData the contact checks run on.
+        self._template = CfOvertakeEnv(**env_kwargs)
+        t = self._template
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = int(max_episode_steps)
+        self.metadata = {"autoreset_mode": mode, "render_fps": t.metadata["render_fps"]}
+        self.single_action_space = t.action_space
+        self.single_observation_space = t.observation_space
+        self.action_space = gym.vector.utils.batch_space(t.action_space, self.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(t.observation_space, self.num_envs)
+        self.render_mode = None
+
+        self.params = t.params
+        self.control = t.control
+        self._rotor_mode = self.control is ControlMode.ROTOR_SPEEDS
+        self.n_substeps = t.n_substeps
+        self.control_dt_s = t.control_dt_s
+        self._hover_rpm = self.params.hover_rpm
+        self._hover_action = t.hover_action.astype(np.float64)
+        # the constructor's arguments with its defaults (validated by the template)
+        settings = inspect.signature(CfOvertakeEnv).bind(**env_kwargs)
+        settings.apply_defaults()
+        k = settings.arguments
+        self._scenario_spec = k["scenario"]
+        self._jitter_m = float(k["start_jitter_m"])
+        self._randomization = DomainRandomization.coerce(k["randomize"])
+        self._noise = ObservationNoise.coerce(k["obs_noise_std"])
+        self._noisy = self._noise.active
+        self._action_delay_steps = int(k["action_delay_steps"])
+        self._observation_delay_steps = int(k["observation_delay_steps"])
+        self._ideal_sensing = not self._noisy and self._observation_delay_steps == 0
+        self._rewards = RewardConfig(k["success_bonus"], k["collision_penalty"], k["crash_penalty"])
+        self._terminate_on_success = bool(k["terminate_on_success"])
+        self._success_radius_m = float(k["success_radius_m"])
+        self._success_speed_mps = float(k["success_speed_mps"])
+        self._success_hold_steps = max(1, round(k["success_hold_s"] / self.control_dt_s))
+
+        model = t.model
+        ids = scene.SceneIds.of(model)
+        self._ids = ids
+        self._safety_radius_m = self.params.safety_radius_m
+        self._bound_m = self.params.position_bound_m
+        if not self._rotor_mode:
+            install_callback()  # the batch runs the compiled PID; there is no fallback
+        n = self.num_envs
+        threads = num_threads if num_threads is not None else min(n, os.cpu_count() or 1)
+        self._batch = Batch(model, n, int(threads))
+        b = self._batch
+        self._qpos, self._qvel, self._act = b.bind("qpos"), b.bind("qvel"), b.bind("act")
+        self._ctrl, self._mocap = b.bind("ctrl"), b.bind("mocap_pos")
+        self._userdata = b.bind("userdata")
+        self._randomised = (
+            {name: b.expand(name) for name in _RANDOMISED_FIELDS}
+            if self._randomization.active
+            else {}
+        )
+        self._scratch_model = copy.copy(model) if self._randomised else None
+        self._scratch = mujoco.MjData(model)
+        self._contact = EventDetector(
+            model, self._scratch, ids, self.params, self._success_radius_m, 0.0, 1
+        )
+        if not self._rotor_mode:
+            controller = AttitudeController(self.params, k["firmware"], t.physics_dt_s)
+            self._userdata_row = controller_userdata(controller, model, ids.ego_body)
+        self._hover_act = scene.rotor_ctrl(np.full(4, self._hover_rpm), self.params)
+
+        # per-world episode state
+        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self._scenarios: list[Scenario] = [t.scenario] * n
+        self._obstacle_start = np.zeros((n, 3))
+        self._obstacle_velocity = np.zeros((n, 3))
+        self._obstacle_duration = np.zeros(n)
+        self._target = np.zeros((n, 3))
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._hold = np.zeros(n, dtype=np.int64)
+        self._prev_action = np.tile(self._hover_action, (n, 1))
+        self._action_buffer = np.zeros((max(self._action_delay_steps, 1), n, 4))
+        self._action_head = 0
+        self._observation_delay: list[DelayLine[tuple[Any, ...]]] = [
+            DelayLine(self._observation_delay_steps) for _ in range(n)
+        ]
+        self._needs_reset = np.zeros(n, dtype=bool)
+        self._all = np.ones(n, dtype=bool)
+        self._mask = {f"_{k}": self._all for k in _INFO_KEYS}
+        self._reset_worlds(np.arange(n), {})
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def scenarios(self) -> tuple[Scenario, ...]:
+        """The current scenario of each world."""
+        return tuple(self._scenarios)
+
+    @property
+    def hover_action(self) -> np.ndarray:
+        """The action that hovers the nominal drone in this control mode (4,)."""
+        return self._hover_action.copy()
+
+    @property
+    def batch(self) -> Any:
+        """The ``mujoco.batch.Batch`` of the worlds."""
+        return self._batch
+
+    # ------------------------------------------------------------------ gym API
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world (or those of ``options["reset_mask"]``).
+
+        :param seed: world i gets ``seed + i`` (or ``seed[i]`` from a sequence), as
+            Gymnasium's sync vector env seeds its sub-envs.
+        :param options: the single env's reset options, for every reset world.
+        """
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        worlds = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        if seed is not None:
+            seeds = (
+                [seed + i for i in range(self.num_envs)]
+                if isinstance(seed, int | np.integer)
+                else list(seed)
+            )
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or {self.num_envs} seeds, got {seed!r}")
+            for i in worlds:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        unknown = set(options) - set(_RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
+            )
+        obs = self._reset_worlds(worlds, options)
+        self._needs_reset[worlds] = False
+        return obs, self._info(np.zeros((self.num_envs, 4)) + self._hover_rpm, None)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world by one control period under ``actions`` (N, 4)."""
+        a = self._check_actions(actions)
+        n = self.num_envs
+        restarting = (
+            self._needs_reset.copy()
+            if self.metadata["autoreset_mode"] is (AutoresetMode.NEXT_STEP)
+            else np.zeros(n, dtype=bool)
+        )
+        if self._action_delay_steps > 0:
+            head = self._action_head
+            applied = self._action_buffer[head].copy()
+            self._action_buffer[head] = a
+            self._action_head = (head + 1) % self._action_delay_steps
+        else:
+            applied = a
+        rpm = self._actuate(applied)
+        self._prev_action = a
+        self._steps += 1
+        time_s = self._steps * self.control_dt_s
+
+        state = self._ego_state()
+        obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
+        self._mocap[:, self._ids.obstacle_mocap] = obstacle_pos
+        ev = self._events(state, obstacle_pos)
+        terms, reward = self._rewards_of(state, rpm, ev)
+        success, collision, out_of_bounds, floor_contact = ev[2], ev[4], ev[5], ev[6]
+        crash = out_of_bounds | floor_contact
+        terminated = collision | crash
+        if self._terminate_on_success:
+            terminated = terminated | success
+        truncated = (self._steps >= self.max_episode_steps) & ~terminated
+        obs = self._observe(state, obstacle_pos, obstacle_vel, np.arange(n))
+        info = self._info(rpm, (state, obstacle_pos, obstacle_vel, time_s, ev, terms))
+        done = terminated | truncated
+
+        if restarting.any():  # NextStep: the worlds that ended last step start afresh
+            ids = np.flatnonzero(restarting)
+            obs[ids] = self._reset_worlds(ids, {})[ids]
+            reward[ids] = 0.0
+            terminated[ids] = truncated[ids] = done[ids] = False
+        if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
+            self._needs_reset = done
+        elif done.any():  # SameStep: reset now, the last observation in the info
+            ids = np.flatnonzero(done)
+            info["final_obs"] = obs.copy()
+            info["_final_obs"] = done
+            info["final_info"] = {k: v.copy() for k, v in info.items() if k[0] != "_"}
+            info["_final_info"] = done
+            obs[ids] = self._reset_worlds(ids, {})[ids]
+        return obs, reward, terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._template.close()
+
+    # ------------------------------------------------------------------ reset
+    def _scenario_for(self, i: int, options: Mapping[str, Any]) -> Scenario:
+        overrides = dict(options)
+        spec = overrides.pop("scenario", self._scenario_spec)
+        jitter_m = float(overrides.pop("jitter_m", self._jitter_m))
+        if isinstance(spec, Scenario):
+            return spec.with_overrides(**overrides) if overrides else spec
+        return make_scenario(spec, self._rngs[i], jitter_m=jitter_m, **overrides)
+
+    def _reset_worlds(self, worlds: np.ndarray, options: Mapping[str, Any]) -> np.ndarray:
+        """Reset the worlds ``worlds`` as the single env's reset does; return the
+        observations of all worlds (N, 26), valid for ``worlds``."""
+        ids = self._ids
+        self._batch.reset(worlds.astype(np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
+        for i in worlds:
+            scenario = self._scenario_for(int(i), options)
+            if type(scenario).obstacle_state is not Scenario.obstacle_state:
+                raise TypeError("the batched env computes the obstacle path of Scenario only")
+            self._scenarios[i] = scenario
+            if self._randomised:
+                params = self._randomization.sample(self.params, self._rngs[i])
+                scene.set_physical_params(self._scratch_model, ids, params)
+                for name, values in self._randomised.items():
+                    values[i] = getattr(self._scratch_model, name)
+            self._qpos[i, 0:3] = scenario.start_m
+            self._qpos[i, 3:7] = (1.0, 0.0, 0.0, 0.0)
+            self._obstacle_start[i] = scenario.obstacle_start_m
+            self._obstacle_velocity[i] = scenario.obstacle_velocity_mps
+            self._obstacle_duration[i] = scenario.obstacle_duration_s
+            self._target[i] = scenario.target_m
+        if self._act.shape[1]:
+            self._act[worlds] = self._hover_act
+        if not self._rotor_mode:
+            self._userdata[worlds, : self._userdata_row.size] = self._userdata_row
+        self._mocap[worlds, ids.target_mocap] = self._target[worlds]
+        self._steps[worlds] = 0
+        self._hold[worlds] = 0
+        self._prev_action[worlds] = self._hover_action
+        self._action_buffer[:, worlds] = self._hover_action
+        start_pos, start_vel = self._obstacle_state(np.zeros(self.num_envs))
+        self._mocap[worlds, ids.obstacle_mocap] = start_pos[worlds]
+        state = self._ego_state()
+        if not self._ideal_sensing:
+            for i in worlds:
+                measured = self._measure(int(i), state, start_pos, start_vel)
+                self._observation_delay[i].reset(measured)
+        return self._observe(state, start_pos, start_vel, worlds)
+
+    # ------------------------------------------------------------------ physics
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.array(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError("actions contain NaN or inf; actions must be finite in [-1, 1]")
+        if np.abs(a).max() > 1.0:
+            if np.abs(a).max() > _ACTION_TOLERANCE:
+                bad = int(np.flatnonzero(np.abs(a).max(axis=1) > _ACTION_TOLERANCE)[0])
+                raise ValueError(
+                    f"action {a[bad]!r} of world {bad} is outside the action space "
+                    "Box(-1, 1, (4,)); clip or rescale it"
+                )
+            np.clip(a, -1.0, 1.0, out=a)
+        return a
+
+    def _actuate(self, a: np.ndarray) -> np.ndarray:
+        """Run the physics for one control step; return the mean rotor speeds (N, 4)."""
+        if self._rotor_mode:  # the single env's plain-float map, in the same order
+            u = (a + 1.0) * 0.5
+            self._ctrl[:] = u * u
+            self._batch.step(nstep=self.n_substeps)
+            return u * self.params.rpm_max
+        ud = self._userdata
+        cmd, _ = USERDATA_LAYOUT["COMMAND"]
+        rpm_sum, _ = USERDATA_LAYOUT["RPM_SUM"]
+        # action_to_attitude, elementwise
+        ud[:, cmd] = a[:, 0] * MAX_TILT_RAD
+        ud[:, cmd + 1] = a[:, 1] * MAX_TILT_RAD
+        ud[:, cmd + 2] = a[:, 2] * MAX_YAW_RATE_RADPS
+        ud[:, cmd + 3] = (a[:, 3] + 1.0) * 0.5 * self.params.thrust_max_n
+        ud[:, rpm_sum : rpm_sum + 4] = 0.0
+        self._batch.step(nstep=self.n_substeps)
+        return ud[:, rpm_sum : rpm_sum + 4] / self.n_substeps
+
+    def _ego_state(self) -> np.ndarray:
+        """The true 13-states (N, 13): p, q with qw >= 0, body velocity, body rates."""
+        qpos, qvel = self._qpos, self._qvel
+        state = np.empty((self.num_envs, 13))
+        state[:, 0:7] = qpos[:, 0:7]
+        flip = state[:, 3] < 0.0
+        if flip.any():
+            state[flip, 3:7] *= -1.0
+        qw, qx, qy, qz = state[:, 3], state[:, 4], state[:, 5], state[:, 6]
+        b = rotate_scalars(qw, -qx, -qy, -qz, qvel[:, 0], qvel[:, 1], qvel[:, 2])
+        state[:, 7], state[:, 8], state[:, 9] = b
+        state[:, 10:13] = qvel[:, 3:6]
+        return state
+
+    def _obstacle_state(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`Scenario.obstacle_state` of every world at its time (N, 3) x 2."""
+        duration = self._obstacle_duration
+        tau = np.minimum(np.maximum(time_s, 0.0), duration)
+        position = self._obstacle_start + self._obstacle_velocity * tau[:, None]
+        moving = (time_s < duration)[:, None]
+        return position, np.where(moving, self._obstacle_velocity, 0.0)
+
+    def _events(self, state: np.ndarray, obstacle_pos: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The single env's events, over all worlds; mj_geomDistance only for the worlds
+        whose bounding spheres overlap (through the single env's EventDetector)."""
+        ids = self._ids
+        p = state[:, 0:3]
+        separation = np.sqrt(np.square(p - obstacle_pos).sum(axis=1))
+        collision = separation < self._safety_radius_m
+        z = p[:, 2]
+        out_of_bounds = np.abs(p).max(axis=1) > self._bound_m
+        floor_contact = z <= 0.0
+        near = ((separation < ids.contact_check_distance_m) & ~collision) | (
+            (z < ids.floor_check_height_m) & ~floor_contact
+        )
+        for i in np.flatnonzero(near):
+            self._scratch.qpos[:] = self._qpos[i]
+            self._scratch.mocap_pos[:] = self._mocap[i]
+            ev = self._contact.detect(
+                state[i].tolist(), obstacle_pos[i].tolist(), self._target[i].tolist()
+            )
+            collision[i] |= ev.collision
+            floor_contact[i] |= ev.floor_contact
+        distance = np.sqrt(np.square(p - self._target).sum(axis=1))
+        speed = np.sqrt(np.square(state[:, 7:10]).sum(axis=1))
+        holding = (distance < self._success_radius_m) & (speed < self._success_speed_mps)
+        self._hold = np.where(holding, self._hold + 1, 0)
+        is_success = self._hold >= self._success_hold_steps
+        completed = self._hold == self._success_hold_steps
+        return (
+            separation,
+            distance,
+            is_success,
+            completed,
+            collision,
+            out_of_bounds,
+            floor_contact,
+        )
+
+    def _rewards_of(
+        self, state: np.ndarray, rpm: np.ndarray, ev: tuple[np.ndarray, ...]
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """:func:`~cf_overtake.envs.rewards.reward_terms` over all worlds, same order."""
+        q = _Q
+        s, t = state.T, self._target.T
+        position = q[0] * (s[0] - t[0]) ** 2 + q[1] * (s[1] - t[1]) ** 2 + q[2] * (s[2] - t[2]) ** 2
+        attitude = q[3] * (s[3] - 1.0) ** 2 + q[4] * s[4] * s[4] + q[5] * s[5] * s[5]
+        attitude = attitude + q[6] * s[6] * s[6]
+        velocity = q[7] * s[7] * s[7] + q[8] * s[8] * s[8] + q[9] * s[9] * s[9]
+        rate = q[10] * s[10] * s[10] + q[11] * s[11] * s[11] + q[12] * s[12] * s[12]
+        du = (rpm - self._hover_rpm) * 1e-3
+        d0, d1, d2, d3 = du.T
+        control = STAGE_R_PER_KRPM2 * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3)
+        scale = -1.0 / COST_NORMALISER
+        _, _, _, completed, collision, out_of_bounds, floor_contact = ev
+        cfg = self._rewards
+        terms = {
+            "reward_position": position * scale,
+            "reward_attitude": attitude * scale,
+            "reward_velocity": velocity * scale,
+            "reward_rate": rate * scale,
+            "reward_control": control * scale,
+            "reward_success": np.where(completed, cfg.success_bonus, 0.0),
+            "reward_collision": np.where(collision, -cfg.collision_penalty, 0.0),
+            "reward_crash": np.where(out_of_bounds | floor_contact, -cfg.crash_penalty, 0.0),
+        }
+        reward = np.zeros(self.num_envs)
+        for key in REWARD_KEYS:
+            reward = reward + terms[key]
+        return terms, reward
+
+    # ------------------------------------------------------------------ observation
+    def _measure(
+        self, i: int, state: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray
+    ) -> tuple[Any, np.ndarray, np.ndarray]:
+        if self._noisy:
+            return self._noise.apply(state[i], obstacle_pos[i], obstacle_vel[i], self._rngs[i])
+        return state[i], obstacle_pos[i], obstacle_vel[i]
+
+    def _observe(
+        self,
+        state: np.ndarray,
+        obstacle_pos: np.ndarray,
+        obstacle_vel: np.ndarray,
+        worlds: np.ndarray,
+    ) -> np.ndarray:
+        if not self._ideal_sensing:  # per world: noise draws and delay lines
+            state, obstacle_pos, obstacle_vel = state.copy(), obstacle_pos.copy(), obstacle_vel
+            obstacle_vel = obstacle_vel.copy()
+            for i in worlds:
+                measured = self._measure(int(i), state, obstacle_pos, obstacle_vel)
+                ego, pos, vel = self._observation_delay[i].push(measured)
+                state[i], obstacle_pos[i], obstacle_vel[i] = ego, pos, vel
+        return _build_observations(
+            state, self._target, obstacle_pos, obstacle_vel, self._prev_action
+        )
+
+    def _info(self, rpm: np.ndarray, step: tuple[Any, ...] | None) -> dict[str, Any]:
+        if step is None:  # after reset
+            state = self._ego_state()
+            time_s = self._steps * self.control_dt_s
+            obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
+            p = state[:, 0:3]
+            false = np.zeros(self.num_envs, dtype=bool)
+            ev = (
+                np.sqrt(np.square(p - obstacle_pos).sum(axis=1)),
+                np.sqrt(np.square(p - self._target).sum(axis=1)),
+                false,
+                false,
+                false,
+                false,
+                false,
+            )
+            terms: dict[str, np.ndarray] = {}
+        else:
+            state, obstacle_pos, obstacle_vel, time_s, ev, terms = step
+        info = {
+            "ego_state": state,
+            "obstacle_pos": obstacle_pos,
+            "obstacle_vel": obstacle_vel,
+            "target_pos": self._target.copy(),
+            "rotor_rpm": rpm,
+            "time_s": time_s,
+            "separation_m": ev[0],
+            "distance_to_target_m": ev[1],
+            "is_success": ev[2],
+            "collision": ev[4],
+            "out_of_bounds": ev[5],
+            "floor_contact": ev[6],
+            **terms,
+        }
+        info.update({f"_{k}": self._all for k in info})
+        return info
+
+
+def _build_observations(
+    state: np.ndarray,
+    target: np.ndarray,
+    obstacle_pos: np.ndarray,
+    obstacle_vel: np.ndarray,
+    prev_action: np.ndarray,
+) -> np.ndarray:
+    """:func:`~cf_overtake.envs.observation.build_observation` over rows (N, 26)."""
+    n = state.shape[0]
+    q = state[:, 3:7].copy()
+    flip = q[:, 0] < 0.0
+    if flip.any():
+        q[flip] *= -1.0
+    p = state[:, 0:3]
+    ex = rotate_scalars(q[:, 0], q[:, 1], q[:, 2], q[:, 3], state[:, 7], state[:, 8], state[:, 9])
+    values = np.empty((n, 26))
+    values[:, 0:3] = p
+    values[:, 3:6] = target - p
+    values[:, 6:10] = q
+    values[:, 10:16] = state[:, 7:13]
+    values[:, 16:19] = obstacle_pos - p
+    values[:, 19], values[:, 20], values[:, 21] = (
+        obstacle_vel[:, 0] - ex[0],
+        obstacle_vel[:, 1] - ex[1],
+        obstacle_vel[:, 2] - ex[2],
+    )
+    values[:, 22:26] = prev_action
+    obs = values.astype(np.float32)
+    np.minimum(obs, OBS_HIGH, out=obs)
+    return np.maximum(obs, OBS_LOW, out=obs)
