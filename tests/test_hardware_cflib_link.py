@@ -19,6 +19,7 @@ from cflib.crazyflie.commander import Commander
 from cflib.crazyflie.link_statistics import LinkStatistics
 from cflib.crazyflie.log import Log, LogConfig
 from cflib.crazyflie.param import Param
+from cflib.crazyflie.platformservice import PlatformService
 from cflib.crazyflie.supervisor import Supervisor
 from cflib.utils.callbacks import Caller
 from doubles import HoverPolicy
@@ -35,7 +36,7 @@ from cf_overtake.hardware.conversions import (
     log_block_size_bytes,
 )
 from cf_overtake.hardware.flight import EstimateError, FlightConfig, Outcome, fly
-from cf_overtake.hardware.link import LinkConnectionError, NoRadioError
+from cf_overtake.hardware.link import ArmingRefusedError, LinkConnectionError, NoRadioError
 from cf_overtake.hardware.supervisor import LowBatteryError
 from cf_overtake.params import DEFAULT_PARAMS
 
@@ -127,7 +128,13 @@ class Rig:
         cf.link_statistics = MagicMock(spec=LinkStatistics)
         cf.link_statistics.link_quality_updated = Caller()
         cf.link_statistics.latency_updated = Caller()
-        cf.open_link.side_effect = lambda uri: cf.connected.call(uri)
+        cf.platform = MagicMock(spec=PlatformService)
+        cf.platform.get_protocol_version.return_value = 12
+        self.supervisor_bits = 0b1001  # can be armed, can fly (bits 0, 3)
+        cf.supervisor.read_bitfield.side_effect = lambda: self.supervisor_bits
+        cf.supervisor.send_arming_request.side_effect = self._arming_request
+        self.answer_every_param = True
+        cf.open_link.side_effect = self._open_link
         cf.log.add_config.side_effect = self._add_config
         cf.commander.send_setpoint.side_effect = self._setpoint
         cf.commander.send_stop_setpoint.side_effect = lambda: self.drone.stop()
@@ -136,6 +143,16 @@ class Rig:
         self.calls.attach_mock(cf.commander, "commander")
         self.calls.attach_mock(cf.supervisor, "supervisor")
         self.calls.attach_mock(cf.close_link, "close_link")
+
+    def _open_link(self, uri: str) -> None:
+        self.cf.connected.call(uri)  # the TOCs are there
+        if self.answer_every_param:
+            self.cf.fully_connected.call(uri)  # every parameter value read
+
+    def _arming_request(self, do_arm: bool) -> None:
+        locked = bool(self.supervisor_bits & (1 << 6))
+        if do_arm and not locked:
+            self.supervisor_bits |= 1 << 1
 
     def _add_config(self, config: LogConfig) -> None:
         config.cf = self.cf
@@ -241,14 +258,32 @@ def test_known_packet_through_the_link_gives_the_known_state() -> None:
         assert estimate.received_s == rig.clock.t
 
 
-def test_link_statistics_feed_latency_and_packet_loss() -> None:
+def test_link_statistics_feed_latency_and_retries_not_packet_loss() -> None:
     rig = Rig()
     with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        link.sleep_until(link.now() + 0.5)
         rig.cf.link_statistics.latency_updated.call(7.5)
-        rig.cf.link_statistics.link_quality_updated.call(80.0)
+        rig.cf.link_statistics.link_quality_updated.call(80.0)  # 100 - 10 x retries
         stats = link.stats()
         assert stats.latency_ms == 7.5
-        assert stats.packet_loss == pytest.approx(0.2)
+        assert stats.retries == pytest.approx(2.0)
+        assert stats.packet_loss == 0.0  # every state packet arrived
+
+
+def test_packet_loss_is_counted_from_gaps_in_the_state_log_timestamps() -> None:
+    rig = Rig()
+    with patch.object(cflib_link, "time", rig.clock), rig.link() as link:
+        state_config = rig.configs[0]
+        rig.configs.clear()  # the rig stops logging; the packets come from here
+        packet = rig.drone.packet()
+        t0 = 10_000
+        for k in range(100):
+            if k % 12 != 11:  # 8 of 96 lost, as on the emulated 8 % link
+                state_config.data_received_cb.call(t0 + 20 * k, packet, state_config)
+        rig.cf.link_statistics.link_quality_updated.call(98.0)
+        stats = link.stats()
+        assert stats.packet_loss == pytest.approx(8 / 100, abs=0.011)
+        assert stats.retries == pytest.approx(0.2)  # cflib's view: 98 % "quality"
 
 
 def test_connection_that_never_answers_times_out_with_a_message() -> None:
@@ -319,11 +354,15 @@ def test_flight_sequence_arm_unlock_stream_at_50_hz_land_stop_notify_close() -> 
     result = _fly(rig)
     assert result.outcome == Outcome.LANDED, result.reason
     names = rig.names()
-    assert names[0] == "supervisor.send_arming_request"
-    assert rig.calls.mock_calls[0] == call.supervisor.send_arming_request(True)
-    assert rig.calls.mock_calls[1] == call.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+    assert names[:3] == [  # the supervisor read before and after arming
+        "supervisor.read_bitfield",
+        "supervisor.send_arming_request",
+        "supervisor.read_bitfield",
+    ]
+    assert rig.calls.mock_calls[1] == call.supervisor.send_arming_request(True)
+    assert rig.calls.mock_calls[3] == call.commander.send_setpoint(0.0, 0.0, 0.0, 0)
     assert rig.calls.mock_calls.count(call.commander.send_setpoint(0.0, 0.0, 0.0, 0)) == 1
-    stream = [c for c in rig.calls.mock_calls[2:] if c[0] == "commander.send_setpoint"]
+    stream = [c for c in rig.calls.mock_calls[4:] if c[0] == "commander.send_setpoint"]
     assert all(c.args[3] > 0 for c in stream[:10])  # climbing after the unlock
     gaps = np.diff(rig.setpoint_times[1:])
     assert np.median(gaps) == pytest.approx(0.02, abs=1e-6)
@@ -479,3 +518,83 @@ def test_fake_clock_is_what_the_link_sleeps_on() -> None:
         t = link.now()
         link.sleep_until(t + 0.5)
         assert link.now() == pytest.approx(t + 0.5)
+
+
+# ---------------------------------------------------------------------- what a real drone does
+
+
+def test_locked_drone_is_refused_before_arming_and_says_restart_it() -> None:
+    rig = Rig()
+    rig.supervisor_bits = 1 << 6  # Locked: an earlier flight's watchdog or emergency stop
+    with pytest.raises(ArmingRefusedError, match="locked.*restart the Crazyflie"):
+        _fly(rig)
+    assert "supervisor.send_arming_request" not in rig.names()
+    assert "commander.send_setpoint" not in rig.names()
+
+
+def test_arming_that_does_not_take_is_refused_after_the_request_and_stops() -> None:
+    rig = Rig()
+    rig.cf.supervisor.send_arming_request.side_effect = None  # answered "armed=0"
+    with pytest.raises(ArmingRefusedError, match="did not arm"):
+        _fly(rig)
+    assert "commander.send_setpoint" not in rig.names()  # no thrust streamed for 3 s
+    _assert_ends_with_stop_notify_close(rig)
+
+
+@pytest.mark.parametrize("tumbled_or_crashed", [5, 7])
+def test_tumbled_or_crashed_drone_is_refused(tumbled_or_crashed: int) -> None:
+    rig = Rig()
+    rig.supervisor_bits = 1 << tumbled_or_crashed
+    with pytest.raises(ArmingRefusedError, match="tumbled|crash"):
+        _fly(rig)
+
+
+def test_unanswered_parameter_download_ends_within_our_timeout_in_one_line() -> None:
+    rig = Rig()
+    rig.answer_every_param = False  # one parameter read never answered
+    link = CflibLink(URI, crazyflie=rig.cf, probe=False, param_timeout_s=0.3)
+    start = time.monotonic()
+    with pytest.raises(LinkConnectionError, match="parameter value within 0.3 s") as info:
+        link.open()
+    assert time.monotonic() - start < 2.0
+    assert "\n" not in str(info.value)
+    rig.cf.close_link.assert_called()
+
+
+@pytest.mark.parametrize(
+    "failure", ["hangs", "bare_exception"], ids=["set_value hangs", "set_value raises"]
+)
+def test_every_cflib_parameter_call_is_bounded_and_one_line(failure: str) -> None:
+    rig = Rig()
+    release = threading.Event()
+
+    def set_value(name: str, value: str) -> None:
+        if failure == "hangs":
+            release.wait(5.0)
+        else:
+            raise Exception("Connection timed out")
+
+    rig.cf.param.set_value.side_effect = set_value
+    link = CflibLink(URI, crazyflie=rig.cf, probe=False, param_timeout_s=0.2)
+    start = time.monotonic()
+    with pytest.raises(LinkConnectionError, match="stabilizer.estimator") as info:
+        link.open()
+    release.set()
+    assert time.monotonic() - start < 2.0
+    assert "\n" not in str(info.value)
+    rig.cf.close_link.assert_called()
+
+
+def test_toc_cache_is_in_the_user_cache_folder(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(cflib_link.sys, "platform", "linux")
+    made: dict[str, object] = {}
+
+    def crazyflie(**kwargs: object) -> MagicMock:
+        made.update(kwargs)
+        return Rig().cf
+
+    with patch.object(cflib_link, "Crazyflie", side_effect=crazyflie):
+        CflibLink(URI, probe=False).open()
+    assert made["rw_cache"] == str(tmp_path / "cf_overtake" / "toc")
+    assert (tmp_path / "cf_overtake" / "toc").is_dir()

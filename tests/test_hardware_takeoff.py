@@ -9,6 +9,7 @@ from doubles import GoToPolicy
 
 from cf_overtake.envs.scenarios import make_scenario
 from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
+from cf_overtake.hardware.link import ArmingRefusedError
 from cf_overtake.hardware.references import TakeoffPlan
 from cf_overtake.hardware.sim_link import SimLink, SimLinkConfig
 from cf_overtake.hardware.supervisor import LowBatteryError
@@ -78,3 +79,8 @@ def test_battery_that_would_sag_below_the_critical_voltage_under_hover_is_refuse
 def test_battery_with_room_for_the_sag_flies() -> None:
     result, _ = _fly(vbat_v=3.9, battery_sag_at_hover_v=0.41)
     assert result.reached_target and result.counters.battery == 0
+
+
+def test_simulated_locked_supervisor_refuses_and_nothing_flies() -> None:
+    with pytest.raises(ArmingRefusedError, match="restart the Crazyflie"):
+        _fly(supervisor_locked=True)

@@ -136,7 +136,7 @@ def _check(args: FlyArgs) -> None:
 
 
 def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
-    from cf_overtake.policies import load_policy  # the lead's registry: mpc, nn, paths
+    from cf_overtake.policies import load_policy  # mpc, nn, paths
 
     env_config = config.env_config()
     if args.control is None:

@@ -1,11 +1,19 @@
 """The real link: a Crazyflie 2.1 through cflib and a Crazyradio.
 
 On :meth:`CflibLink.open` it checks that a radio (and a Crazyflie) is there, connects
-with a timeout, selects the EKF (``stabilizer.estimator = 2``) and the PID controller
-(``stabilizer.controller = 1``), resets the EKF, and starts two log blocks: the state
-(``stateEstimateZ``, 22 bytes, one block, 50 Hz) and the battery (``pm.vbat``). Link
-quality and latency come from ``cf.link_statistics``; ``cf.connection_lost`` marks the
-link lost.
+with a timeout, waits (bounded) for every parameter value, selects the EKF
+(``stabilizer.estimator = 2``) and the PID controller (``stabilizer.controller = 1``),
+resets the EKF, and starts two log blocks: the state (``stateEstimateZ``, 22 bytes, one
+block, 50 Hz) and the battery (``pm.vbat``). Packet
+loss is counted from the gaps in the state log's timestamps, radio retries come from
+``cf.link_statistics`` (link quality), latency from its ping; ``cf.connection_lost``
+marks the link lost. The supervisor's state is read with ``cf.supervisor.read_bitfield``.
+
+Every wait on cflib is bounded by our own timeout (cflib's ``Param.set_value`` alone
+waits 60 s for the parameter download, then raises a bare ``Exception``): a Crazyflie
+that does not answer is a :class:`~cf_overtake.hardware.link.LinkConnectionError`
+with one line, never a hang or a traceback. The TOCs are cached in the user cache
+folder (:func:`default_cache_dir`), so a reconnect does not download them again.
 
 Tests fake the Crazyflie with ``MagicMock(spec=Crazyflie)`` and real ``Caller``
 objects, as cflib's own tests do; pass it as ``crazyflie=``.
@@ -16,9 +24,13 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+import sys
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
 
 import cflib.crtp
 from cflib.crazyflie import Crazyflie
@@ -38,9 +50,22 @@ from cf_overtake.hardware.link import (
     LinkStats,
     NoRadioError,
     StateEstimate,
+    SupervisorState,
 )
+from cf_overtake.hardware.link_health import StreamLossMeter, retries_from_link_quality
 
-__all__ = ["CflibLink", "DEFAULT_URI", "default_uri", "find_crazyflies", "make_state_log_config"]
+__all__ = [
+    "CflibLink",
+    "DEFAULT_URI",
+    "default_uri",
+    "default_cache_dir",
+    "find_crazyflies",
+    "make_state_log_config",
+]
+
+_T = TypeVar("_T")
+SUPERVISOR_PROTOCOL_VERSION = 12
+"""CRTP protocol version from which the firmware answers supervisor state requests."""
 
 logger = logging.getLogger(__name__)
 
@@ -58,6 +83,44 @@ _drivers_lock = threading.Lock()
 def default_uri() -> str:
     """The URI to use: ``$CFLIB_URI``, else :data:`DEFAULT_URI`."""
     return uri_from_env(default=DEFAULT_URI)
+
+
+def default_cache_dir() -> Path:
+    """cflib's TOC cache folder: ``$XDG_CACHE_HOME/cf_overtake/toc`` (``~/.cache`` if
+    unset) on Linux, ``~/Library/Caches/cf_overtake/toc`` on macOS,
+    ``%LOCALAPPDATA%\\cf_overtake\\toc`` on Windows."""
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData" / "Local"))
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "cf_overtake" / "toc"
+
+
+def _bounded(what: str, call: Callable[[], _T], timeout_s: float) -> _T:
+    """Run a blocking cflib call with our own timeout; one-line LinkConnectionError."""
+    result: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            result["value"] = call()
+        except BaseException as exc:  # cflib raises bare Exception
+            result["error"] = exc
+
+    worker = threading.Thread(target=target, name="cf-call", daemon=True)
+    worker.start()
+    worker.join(timeout_s)
+    if worker.is_alive():
+        raise LinkConnectionError(
+            f"{what}: the Crazyflie did not answer within {timeout_s:.1f} s. "
+            "Restart it and check the radio (channel, address, distance)"
+        )
+    if "error" in result:
+        exc = result["error"]
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise LinkConnectionError(f"{what}: {first}") from exc
+    return result["value"]
 
 
 def _init_drivers() -> None:
@@ -158,7 +221,11 @@ class CflibLink(Link):
     :param scan_timeout_s: longest wait for the radio scan (s).
     :param state_period_ms: period of the state log block (ms).
     :param battery_period_ms: period of the battery log block (ms).
-    :param cache_dir: cflib's TOC cache directory (faster reconnects), or None.
+    :param cache_dir: cflib's TOC cache directory (faster reconnects); None = the user
+        cache folder (:func:`default_cache_dir`).
+    :param param_timeout_s: longest wait for the parameter download after the
+        connection, and for each configuration step (s).
+    :param supervisor_timeout_s: longest wait for the supervisor's state (s).
     """
 
     def __init__(
@@ -171,7 +238,9 @@ class CflibLink(Link):
         scan_timeout_s: float = 10.0,
         state_period_ms: int = 20,
         battery_period_ms: int = 100,
-        cache_dir: str | None = None,
+        cache_dir: str | Path | None = None,
+        param_timeout_s: float = 5.0,
+        supervisor_timeout_s: float = 1.0,
     ) -> None:
         self.uri = uri or default_uri()
         self._cf = crazyflie
@@ -180,9 +249,13 @@ class CflibLink(Link):
         self._scan_timeout_s = scan_timeout_s
         self._state_period_ms = state_period_ms
         self._battery_period_ms = battery_period_ms
-        self._cache_dir = cache_dir
+        self._cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self._param_timeout_s = param_timeout_s
+        self._supervisor_timeout_s = supervisor_timeout_s
         self._lock = threading.Lock()
         self._connected = threading.Event()
+        self._params_ready = threading.Event()
+        self._loss = StreamLossMeter(state_period_ms)
         self._failure: str | None = None
         self._lost = False
         self._is_open = False
@@ -198,9 +271,10 @@ class CflibLink(Link):
         else:
             _init_drivers()
         if self._cf is None:
-            self._cf = Crazyflie(rw_cache=self._cache_dir)
+            self._cf = Crazyflie(rw_cache=self._prepare_cache())
         cf = self._cf
         cf.connected.add_callback(self._on_connected)
+        cf.fully_connected.add_callback(self._on_fully_connected)
         cf.connection_failed.add_callback(self._on_connection_failed)
         cf.connection_lost.add_callback(self._on_connection_lost)
         cf.disconnected.add_callback(self._on_disconnected)
@@ -218,26 +292,52 @@ class CflibLink(Link):
             )
         self._is_open = True
         try:
+            if not self._params_ready.wait(self._param_timeout_s) and not self._lost:
+                raise LinkConnectionError(
+                    f"{self.uri} connected but did not send every parameter value within "
+                    f"{self._param_timeout_s:.1f} s (a lossy link or a firmware that does "
+                    "not answer a parameter read): restart the Crazyflie, move closer, or "
+                    "raise the timeout"
+                )
             self._configure()
         except Exception:
             self.close()
             raise
 
-    def _configure(self) -> None:
+    def _prepare_cache(self) -> str | None:
+        try:
+            self._cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            logger.warning("no TOC cache (%s): every connect downloads the TOCs", exc)
+            return None
+        return str(self._cache_dir)
+
+    def _set_param(self, name: str, value: str) -> None:
         cf = self._cf
         assert cf is not None
         try:
-            cf.param.set_value("stabilizer.estimator", str(ESTIMATOR_EKF))
-            cf.param.set_value("stabilizer.controller", str(CONTROLLER_PID))
-            # Reset the EKF so it starts from where the drone sits now.
-            cf.param.set_value("kalman.resetEstimation", "1")
-            time.sleep(0.1)
-            cf.param.set_value("kalman.resetEstimation", "0")
-        except (KeyError, AttributeError, ValueError) as exc:
-            raise LinkConnectionError(
-                f"could not set the estimator / controller parameters: {exc}. "
-                "Is the firmware recent enough (2025+)?"
-            ) from exc
+            _bounded(
+                f"setting {name}",
+                lambda: cf.param.set_value(name, value),
+                self._param_timeout_s,
+            )
+        except LinkConnectionError as exc:
+            if isinstance(exc.__cause__, KeyError | AttributeError | ValueError):
+                raise LinkConnectionError(
+                    f"could not set the estimator / controller parameters: {exc}. "
+                    "Is the firmware recent enough (2025+)?"
+                ) from exc
+            raise
+
+    def _configure(self) -> None:
+        cf = self._cf
+        assert cf is not None
+        self._set_param("stabilizer.estimator", str(ESTIMATOR_EKF))
+        self._set_param("stabilizer.controller", str(CONTROLLER_PID))
+        # Reset the EKF so it starts from where the drone sits now.
+        self._set_param("kalman.resetEstimation", "1")
+        time.sleep(0.1)
+        self._set_param("kalman.resetEstimation", "0")
 
         state_config = make_state_log_config(self._state_period_ms)
         battery_config = _make_battery_log_config(self._battery_period_ms)
@@ -281,6 +381,9 @@ class CflibLink(Link):
     def _on_connected(self, link_uri: str) -> None:
         self._connected.set()
 
+    def _on_fully_connected(self, link_uri: str) -> None:
+        self._params_ready.set()
+
     def _on_connection_failed(self, link_uri: str, msg: str) -> None:
         self._failure = msg or "connection failed"
         self._connected.set()
@@ -299,6 +402,7 @@ class CflibLink(Link):
         with self._lock:
             self._estimate = StateEstimate(state=state, received_s=time.monotonic(), raw=raw)
             self._stats.estimates_received += 1
+            self._loss.add(timestamp_ms)
 
     def _on_battery(self, timestamp_ms: int, data: dict[str, float], config: LogConfig) -> None:
         with self._lock:
@@ -309,7 +413,7 @@ class CflibLink(Link):
 
     def _on_link_quality(self, quality_percent: float) -> None:
         with self._lock:
-            self._stats.packet_loss = max(0.0, 1.0 - float(quality_percent) / 100.0)
+            self._stats.retries = retries_from_link_quality(quality_percent)
 
     def _on_latency(self, latency_ms: float) -> None:
         with self._lock:
@@ -331,6 +435,24 @@ class CflibLink(Link):
     def battery_voltage(self) -> float | None:
         with self._lock:
             return self._vbat
+
+    def supervisor_state(self) -> SupervisorState | None:
+        cf = self._require_cf()
+        try:
+            version = int(cf.platform.get_protocol_version())
+        except Exception:  # a mock or an odd platform: try the read
+            version = SUPERVISOR_PROTOCOL_VERSION
+        if version < SUPERVISOR_PROTOCOL_VERSION:
+            logger.warning(
+                "firmware protocol %d has no supervisor state: update the firmware", version
+            )
+            return None
+        bitfield = _bounded(
+            "reading the supervisor state",
+            lambda: int(cf.supervisor.read_bitfield()),
+            self._supervisor_timeout_s,
+        )
+        return SupervisorState(bitfield)
 
     def arm(self) -> None:
         self._require_cf().supervisor.send_arming_request(True)
@@ -357,7 +479,8 @@ class CflibLink(Link):
         with self._lock:
             return LinkStats(
                 latency_ms=self._stats.latency_ms,
-                packet_loss=self._stats.packet_loss,
+                packet_loss=self._loss.loss,
+                retries=self._stats.retries,
                 estimates_received=self._stats.estimates_received,
                 setpoints_sent=self._stats.setpoints_sent,
             )

@@ -112,7 +112,7 @@ def thrust_to_command(thrust_n: float, firmware: FirmwareParams = DEFAULT_FIRMWA
     ``powerDistributionLegacy``) gives each motor the command ``thrust +- roll/2 +-
     pitch/2 +- yaw``, so the collective command is shared equally by the four motors; the
     motor driver compensates the battery voltage so that one motor's thrust is
-    ``cmd / 65535 * motor_thrust_max_n`` (FACTS.md §3: 0.12 N for a CF2.1 with standard
+    ``cmd / 65535 * motor_thrust_max_n`` (docs/crazyflie.md §4: 0.12 N for a CF2.1 with standard
     propellers in current firmware). Hence::
 
         cmd = thrust_n / (4 * motor_thrust_max_n) * thrust_cmd_max

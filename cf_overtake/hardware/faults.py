@@ -18,7 +18,7 @@ control (until the flight loop returned).
 
 After a link drop nothing the host sends arrives: the firmware flies the last
 setpoint for 0.5 s, then levels with the same thrust, then stops the motors at 2 s
-(FACTS.md §3), and the drone coasts meanwhile. That excursion is reported apart
+(docs/crazyflie.md §5), and the drone coasts meanwhile. That excursion is reported apart
 (``breach_after_loop``, ``max_abs_xy_after_m``): it is the watchdog's, the last resort
 the issue leaves it to, and no host-side rule can prevent it.
 """

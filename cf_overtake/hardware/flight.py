@@ -31,7 +31,13 @@ from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.control import HoverController, level_hover
 from cf_overtake.hardware.conversions import ZERO_SETPOINT, AttitudeSetpoint, attitude_to_setpoint
 from cf_overtake.hardware.flight_config import FlightConfig, FlightResult, Outcome, Phase
-from cf_overtake.hardware.link import Link, LinkConnectionError, LinkError, StateEstimate
+from cf_overtake.hardware.link import (
+    ArmingRefusedError,
+    Link,
+    LinkConnectionError,
+    LinkError,
+    StateEstimate,
+)
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
 from cf_overtake.hardware.references import (
     BlindLanding,
@@ -204,9 +210,11 @@ class _Flight:
             self.last_state = estimate.state
             if self.config.dry_run:
                 return self.dry_run()
+            self._check_supervisor(before_arming=True)
             self.link.arm()
             self.armed = True
             self.link.sleep_until(self.link.now() + self.config.arm_wait_s)
+            self._check_supervisor(before_arming=False)
             self.link.send_setpoint(ZERO_SETPOINT)  # unlock the thrust
             self.t0 = self.link.now()
             latest = self.link.latest_estimate()
@@ -218,6 +226,23 @@ class _Flight:
             self.send_stop()  # on every exit path once armed: stop, then notify
             self.finish()
         return self.result
+
+    def _check_supervisor(self, before_arming: bool) -> None:
+        """Refuse to go on if the firmware's supervisor will not (or did not) arm.
+
+        Raises :class:`ArmingRefusedError` with the supervisor's reason (locked: restart
+        the drone; tumbled; crashed; charging ...); an old firmware without the
+        supervisor's state (None) is flown as before, with a warning from the link.
+        """
+        state = self.link.supervisor_state()
+        if state is None:
+            return
+        self.log.metadata[
+            "supervisor_before_arming" if before_arming else "supervisor_after_arming"
+        ] = f"0x{state.bitfield:04X}"
+        why = state.refusal_before_arming() if before_arming else state.refusal_after_arming()
+        if why:
+            raise ArmingRefusedError(f"refusing to fly: {why}")
 
     def loop(self) -> None:
         dt = self.config.control_dt_s

@@ -25,6 +25,8 @@ __all__ = [
     "LinkError",
     "NoRadioError",
     "LinkConnectionError",
+    "ArmingRefusedError",
+    "SupervisorState",
     "StateEstimate",
     "LinkStats",
 ]
@@ -40,6 +42,67 @@ class NoRadioError(LinkError):
 
 class LinkConnectionError(LinkError):
     """Connecting failed or timed out, or the connection was lost."""
+
+
+class ArmingRefusedError(LinkError):
+    """The Crazyflie's supervisor will not (or did not) arm; the message says why."""
+
+
+@dataclass(frozen=True)
+class SupervisorState:
+    """The firmware supervisor's state bitfield (``cf.supervisor.read_bitfield()``).
+
+    Bits, as ``supervisor.c`` packs them: 0 can be armed, 1 armed, 2 auto-armed,
+    3 can fly, 4 flying, 5 tumbled, 6 locked, 7 crashed.
+    """
+
+    bitfield: int
+
+    def bit(self, index: int) -> bool:
+        """Bit ``index`` of the bitfield."""
+        return bool((self.bitfield >> index) & 1)
+
+    can_be_armed = property(lambda self: self.bit(0))
+    is_armed = property(lambda self: self.bit(1))
+    is_auto_armed = property(lambda self: self.bit(2))
+    can_fly = property(lambda self: self.bit(3))
+    is_flying = property(lambda self: self.bit(4))
+    is_tumbled = property(lambda self: self.bit(5))
+    is_locked = property(lambda self: self.bit(6))
+    is_crashed = property(lambda self: self.bit(7))
+
+    def refusal_before_arming(self) -> str:
+        """Why the drone must not be armed now, or "" if it may."""
+        if self.is_locked:
+            return (
+                "the Crazyflie's supervisor is locked (after an emergency stop, a "
+                "watchdog timeout or a crash): restart the Crazyflie (power off and on)"
+            )
+        if self.is_crashed:
+            return "the Crazyflie reports a crash: put it on its feet and restart it"
+        if self.is_tumbled:
+            return "the Crazyflie is tumbled (upside down or on its side): put it level"
+        if self.is_flying:
+            return "the Crazyflie says it is already flying: land it first"
+        if not (self.can_be_armed or self.is_armed or self.is_auto_armed):
+            return (
+                "the Crazyflie's supervisor cannot be armed (bitfield "
+                f"0x{self.bitfield:04X}): is it charging or on USB power, are its sensors "
+                "still calibrating (keep it still), or did it not answer?"
+            )
+        return ""
+
+    def refusal_after_arming(self) -> str:
+        """Why the arming request did not arm it, or ""."""
+        before = self.refusal_before_arming()
+        if before:
+            return before
+        if not (self.is_armed or self.is_auto_armed):
+            return (
+                f"the Crazyflie did not arm (bitfield 0x{self.bitfield:04X}): the arming "
+                "request was lost or refused; try again, or restart the Crazyflie"
+            )
+        return ""
 
 
 @dataclass(frozen=True)
@@ -63,13 +126,19 @@ class LinkStats:
     """Health of the link, as far as the link knows it.
 
     :param latency_ms: round-trip latency (ms), nan if unknown (radio: cflib's p95 ping).
-    :param packet_loss: fraction of packets lost, 0..1 (radio: 1 - link quality), nan if unknown.
+    :param packet_loss: fraction of the state log packets that never arrived, 0..1, over
+        the last :data:`~cf_overtake.hardware.link_health.LOSS_WINDOW` expected ones:
+        gaps in the firmware's log timestamps (nan before two packets). Packets the
+        radio resent until they got through are not lost: see ``retries``.
+    :param retries: mean radio retries per packet (radio: (100 - cflib's link quality)
+        / 10, which never says whether a packet was finally lost), nan if unknown.
     :param estimates_received: state packets received (-).
     :param setpoints_sent: setpoints handed to the link (-).
     """
 
     latency_ms: float = float("nan")
     packet_loss: float = float("nan")
+    retries: float = float("nan")
     estimates_received: int = 0
     setpoints_sent: int = 0
     extra: dict[str, float] = field(default_factory=dict)
@@ -127,6 +196,10 @@ class Link(ABC):
     @abstractmethod
     def battery_voltage(self) -> float | None:
         """The last battery voltage received (V), or None before the first one."""
+
+    @abstractmethod
+    def supervisor_state(self) -> SupervisorState | None:
+        """Read the firmware supervisor's state (bounded wait); None if it did not answer."""
 
     @abstractmethod
     def arm(self) -> None:

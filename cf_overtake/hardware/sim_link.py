@@ -47,7 +47,13 @@ from cf_overtake.hardware.conversions import (
     encode_state_estimate,
     setpoint_to_attitude,
 )
-from cf_overtake.hardware.link import Link, LinkConnectionError, LinkStats, StateEstimate
+from cf_overtake.hardware.link import (
+    Link,
+    LinkConnectionError,
+    LinkStats,
+    StateEstimate,
+    SupervisorState,
+)
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["RadioModel", "FaultPlan", "SimLinkConfig", "SimLink", "ESTIMATOR_NOISE"]
@@ -116,6 +122,8 @@ class SimLinkConfig:
         or a heavier battery the host does not know of.
     :param motor_scale: the simulated rotors' thrust and drag coefficients over the
         nominal ones (-): worn or weaker motors (the onboard thrust map stays nominal).
+    :param supervisor_locked: the firmware's supervisor starts Locked (an earlier
+        flight ended in an emergency stop or a watchdog timeout): it refuses to arm.
     :param physics_dt_s: MuJoCo step = onboard controller period (s).
     :param motor_time_constant_s: rotor lag (s), the env's default.
     :param seed: of the noise, jitter and loss draws.
@@ -132,6 +140,7 @@ class SimLinkConfig:
     start_offset_m: tuple[float, float] = (0.0, 0.0)
     mass_scale: float = 1.0
     motor_scale: float = 1.0
+    supervisor_locked: bool = False
     physics_dt_s: float = 0.002
     motor_time_constant_s: float = 0.0
     seed: int = 0
@@ -152,7 +161,7 @@ class _Firmware:
     def receive(self, t_s: float, message: object) -> None:
         match message:
             case "arm":
-                self.armed = True
+                self.armed = not self.shutdown  # a locked supervisor refuses
             case "stop":
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.streaming = False
@@ -187,6 +196,19 @@ class _Firmware:
     @property
     def motors_enabled(self) -> bool:
         return self.armed and not self.shutdown
+
+    def supervisor_bitfield(self, tumbled: bool) -> int:
+        """The supervisor's state bits (see :class:`~cf_overtake.hardware.link.SupervisorState`)."""
+        locked = self.shutdown
+        bits = {
+            0: not locked and not tumbled,  # can be armed
+            1: self.armed and not locked,  # armed
+            3: self.armed and not locked and not tumbled,  # can fly
+            4: self.motors_enabled and self.command.thrust_n > 0,  # flying
+            5: tumbled,
+            6: locked,
+        }
+        return sum(1 << bit for bit, on in bits.items() if on)
 
 
 @dataclass
@@ -236,6 +258,7 @@ class SimLink(Link):
         self._controller = AttitudeController(self.params, self.firmware, cfg.physics_dt_s)
         self._rpm = np.zeros(4)
         self._fw = _Firmware(self.firmware)
+        self._fw.shutdown = cfg.supervisor_locked
         self._rng = np.random.default_rng(cfg.seed)
         self._t = 0.0  # simulated time (s)
         self._wall0 = time.monotonic()
@@ -448,6 +471,13 @@ class SimLink(Link):
     def battery_voltage(self) -> float | None:
         self._catch_up()
         return self._vbat
+
+    def supervisor_state(self) -> SupervisorState | None:
+        self._require_open()
+        self._catch_up()
+        rotation = quat.rotation_matrix(self.true_state()[3:7])
+        tumbled = rotation[2, 2] < math.cos(math.radians(60.0))
+        return SupervisorState(self._fw.supervisor_bitfield(tumbled))
 
     def arm(self) -> None:
         self._send_up("arm")
