@@ -294,7 +294,8 @@ class CfOvertakeVectorEnv(VectorEnv):
         if self._terminate_on_success:
             terminated = terminated | success
         truncated = (self._steps >= self.max_episode_steps) & ~terminated
-        obs = self._observe(state, obstacle_pos, obstacle_vel, np.arange(n))
+        # worlds restarting now draw no observation noise before their reset's draws
+        obs = self._observe(state, obstacle_pos, obstacle_vel, np.flatnonzero(~restarting))
         info = self._info(rpm, (state, obstacle_pos, obstacle_vel, time_s, ev, terms))
         done = terminated | truncated
 
