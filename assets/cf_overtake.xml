@@ -9,7 +9,7 @@
   cf_overtake.params.CrazyflieParams when the model is loaded. Element names are
   mirrored in cf_overtake/envs/model.py (keep them in sync).
 
-  Actuator i (rotor Mi, FACTS.md §2) acts at site rotor_i along body z:
+  Actuator i (rotor Mi, docs/model.md §5) acts at site rotor_i along body z:
     force  = gain * ctrl        with ctrl = (Omega_i / U_max)^2 in [0, 1], gain = Ct U_max^2 (N)
     torque = gear[5] * force    about body z, gear[5] = spin_i * Cd / Ct (m)
   so the wrench is exactly Ct Omega^2 and +-Cd Omega^2 of cf_overtake.dynamics.
@@ -28,7 +28,7 @@
   </option>
 
   <visual>
-    <!-- Fast offscreen rendering (FACTS.md §4): no multisampling, no shadows. -->
+    <!-- Fast offscreen rendering (docs/software.md §3): no multisampling, no shadows. -->
     <quality offsamples="0" shadowsize="0"/>
     <global offwidth="640" offheight="480"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.6 0.6 0.6" specular="0 0 0"/>

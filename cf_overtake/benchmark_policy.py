@@ -98,7 +98,7 @@ def run_policy_benchmark(
     """
     import torch
 
-    torch.set_num_threads(1)  # FACTS.md §4
+    torch.set_num_threads(1)  # docs/software.md §2
     from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS
     from cf_overtake.policies import load_policy
     from cf_overtake.policies.mpc_policy import EnvSpec, MPCPolicy

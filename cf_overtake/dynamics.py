@@ -1,4 +1,4 @@
-"""The 13-state quadrotor ODE of the report (section II), typos corrected (FACTS.md §1).
+"""The 13-state quadrotor ODE of the report (section II), typos corrected (docs/model.md).
 
 State zeta = (p, q, v, omega) in R^13:
 
@@ -54,7 +54,7 @@ RATE = slice(10, 13)
 
 
 def body_wrench(u: Any, params: CrazyflieParams) -> tuple[Any, Any]:
-    """Body-frame force F (N) and moment M (N m) of rotor speeds u (RPM), FACTS.md §1."""
+    """Body-frame force F (N) and moment M (N m) of rotor speeds u (RPM), docs/model.md §4."""
     ct, cd = params.ct_n_per_rpm2, params.cd_nm_per_rpm2
     w1, w2, w3, w4 = (u[i] ** 2 for i in range(4))
     lever = params.arm_m * ct / math.sqrt(2.0)

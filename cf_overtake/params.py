@@ -135,7 +135,7 @@ class CrazyflieParams:
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
 
 
-# Rotor layout (FACTS.md §2): body x forward, y left, z up.
+# Rotor layout (docs/model.md §5): body x forward, y left, z up.
 # M1 front-right, M2 back-right, M3 back-left, M4 front-left.
 ROTOR_SIGNS_XY: tuple[tuple[int, int], ...] = ((1, -1), (-1, -1), (-1, 1), (1, 1))
 """(sign of x, sign of y) of rotors M1..M4; each rotor sits at (sx d/sqrt2, sy d/sqrt2, 0)."""
@@ -147,7 +147,7 @@ ROTOR_SPIN_Z: tuple[int, ...] = (-1, 1, -1, 1)
 @dataclass(frozen=True)
 class FirmwareParams:
     """Constants of the Crazyflie firmware that the hardware wrapper and the
-    onboard-like attitude controller of the simulator need (FACTS.md §3).
+    onboard-like attitude controller of the simulator need (docs/crazyflie.md).
 
     Gains are the firmware's defaults (``platform_defaults_cf2.h``) for
     ``attitude_pid_controller.c``: attitude loop in degrees, rate loop in deg/s with its

@@ -45,7 +45,8 @@ def test_free_fall_in_a_tilted_body_frame_is_vertical_in_the_world() -> None:
 
 @pytest.mark.parametrize("rotor", range(4))
 def test_each_rotor_alone_gives_the_crazyflie_moment_signs(rotor: int) -> None:
-    """One rotor faster than hover: roll/pitch from its position, yaw from its spin (FACTS §2).
+    """One rotor faster than hover: roll/pitch from its position, yaw from its spin
+    (docs/model.md §5).
 
     A rotor at body position r with thrust T e_z gives the moment r x T e_z = T (r_y, -r_x, 0):
     a left rotor (+y) rolls right-side down (+roll), a front rotor (+x) pitches nose up (-pitch

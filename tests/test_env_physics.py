@@ -63,8 +63,8 @@ def test_hover_rpm_holds_position_within_1cm_for_2s() -> None:
 
 
 @pytest.mark.parametrize("rotor", range(4))
-def test_each_rotor_alone_turns_the_drone_as_facts_section_2(rotor: int) -> None:
-    # FACTS.md §2: M1 front-right, M2 back-right, M3 back-left, M4 front-left; M1, M3 CCW.
+def test_each_rotor_alone_turns_the_drone_as_the_motor_layout_says(rotor: int) -> None:
+    # docs/model.md §5: M1 front-right, M2 back-right, M3 back-left, M4 front-left; M1, M3 CCW.
     expected = {0: (-1, -1, -1), 1: (-1, 1, 1), 2: (1, 1, -1), 3: (1, -1, 1)}[rotor]
     rpm = np.full(4, P.hover_rpm)
     rpm[rotor] += 2000.0

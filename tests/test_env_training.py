@@ -12,7 +12,7 @@ def test_sb3_ppo_runs_a_few_thousand_steps() -> None:
     import torch
     from stable_baselines3 import PPO
 
-    torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines (docs/mpc.md §6)
+    torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines (docs/software.md §2)
     env = gym.make("CfOvertake-v0", scenario="random")
     model = PPO(
         "MlpPolicy",

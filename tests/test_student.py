@@ -19,7 +19,7 @@ from cf_overtake.policies.student import (
     load_student_policy,
 )
 
-torch.set_num_threads(1)  # FACTS.md §4
+torch.set_num_threads(1)  # docs/software.md §2
 
 
 def _observations(n: int = 64) -> np.ndarray:

@@ -13,7 +13,7 @@ import cf_overtake  # noqa: F401  (registers the env)
 from cf_overtake.benchmark_policy import run_policy_benchmark, time_policy
 from cf_overtake.policies.canonical import CANONICAL_SIZE
 
-torch.set_num_threads(1)  # FACTS.md §4
+torch.set_num_threads(1)  # docs/software.md §2
 
 
 @pytest.fixture(scope="module")

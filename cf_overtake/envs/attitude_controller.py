@@ -1,7 +1,7 @@
 """An onboard-like Crazyflie attitude controller for the ``attitude`` control mode.
 
 The firmware's ``attitude_pid_controller.c`` and legacy power distribution
-(FACTS.md §3), run at the physics rate, in our right-hand body frame (x forward,
+(docs/crazyflie.md §8), run at the physics rate, in our right-hand body frame (x forward,
 y left, z up) instead of the firmware's legacy signs:
 
 1. the yaw-rate setpoint is integrated into a yaw setpoint (firmware "velocity" yaw mode);

@@ -46,7 +46,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
     r"""
     ## Description
     A Crazyflie 2.1 (the model of "Optimal drone overtaking using Model Predictive
-    Control", Table I, with its typos corrected: FACTS.md §1) starts hovering and must
+    Control", Table I, with its typos corrected: docs/model.md) starts hovering and must
     reach a target while another Crazyflie flies in its way. The ego drone is a MuJoCo
     free body with four rotor actuators, each giving thrust Ct Omega^2 along body z at
     its rotor and the reaction torque ±Cd Omega^2 (M1 front-right, M2 back-right, M3

@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported (FACTS.md §4)
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported (docs/software.md §3)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -58,7 +58,7 @@ FLOOR_GEOM = "floor"
 KEEPOUT_GEOM = "obstacle_keepout"
 CAMERA = "overview"
 ROTOR_NAMES = ("rotor1", "rotor2", "rotor3", "rotor4")
-"""Rotor sites and actuators M1..M4 (FACTS.md §2)."""
+"""Rotor sites and actuators M1..M4 (docs/model.md §5)."""
 _DRONES = (EGO_BODY, OBSTACLE_BODY)
 _MOTOR_HEIGHT_M = 0.002  # visual only: motor can and propeller disc above the arm
 _PROP_HEIGHT_M = 0.008

@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 DEFAULT_MOTOR_TIME_CONSTANT_S = 0.0
-"""No motor lag by default, so the plant is the CasADi model (FACTS.md §1)."""
+"""No motor lag by default, so the plant is the CasADi model (docs/model.md §3)."""
 
 T = TypeVar("T")
 

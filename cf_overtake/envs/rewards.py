@@ -3,7 +3,7 @@ plus a success bonus and collision / crash penalties.
 
 Stage cost (1): L = ||zeta - zeta_trg||_Q^2 + ||u - u_hov||_R^2 with the report's
 Q = diag(120, 100, 100, 1e-3, 1e-3, 1e-3, 1, 1, 1, 1, 1e-5, 1e-5, 1e-5) and
-R = 0.8 I read **per kRPM^2** (FACTS.md §1: on raw RPM it keeps the drone from moving).
+R = 0.8 I read **per kRPM^2** (docs/mpc.md §2: on raw RPM it keeps the drone from moving).
 The Q entries follow the state order (p, q, v, omega), so the weight 1 falls on qz
 and the velocity weights, as printed. zeta_trg = (p_trg, 1, 0, 0, 0, 0, ..., 0).
 

@@ -9,7 +9,7 @@ name       what happens
 ========== ============================================================================
 seed       the report's: start (0, 0, 0.5), target (1, 1, 1), static obstacle at
            (0.5, 0.5, 0.5) (not actually in the way: the optimal path passes ~0.43 m
-           from it, FACTS.md §1)
+           from it, docs/mpc.md §3)
 overtake   the obstacle starts 0.35 m ahead of the ego on the start→target line and
            flies towards the target at 0.10 m/s (the ego can do ~0.37 m/s along that
            line), then hovers on the line 0.55 m before the target: the ego must pass it

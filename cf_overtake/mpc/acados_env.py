@@ -1,5 +1,5 @@
 """Locate the acados install shipped by the PyPI wheel ``comma-deps-acados`` and make its
-Python template importable, without the user exporting anything (FACTS.md §4).
+Python template importable, without the user exporting anything (docs/software.md §1).
 
 acados' loader wants ``ACADOS_SOURCE_DIR`` and ``TERA_PATH``, and its generated solver
 links against ``libacados.so`` and friends: instead of ``LD_LIBRARY_PATH`` (read only at
@@ -58,7 +58,7 @@ def acados_template() -> ModuleType:
         ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
     with warnings.catch_warnings():
         # The wheel's template checks for the casadi it was built with (3.12 only) and
-        # warns; the pip casadi==3.8.2 works with it (FACTS.md §4).
+        # warns; the pip casadi==3.8.2 works with it (docs/software.md §1).
         warnings.simplefilter("ignore")
         from acados import acados_template as template
     return template

@@ -8,14 +8,14 @@ The report's weights (section III) are kept as printed:
 
 **How R is read.** Taken on raw RPM deviations, R = 0.8 costs 0.8 * (1000 RPM)^2 = 8e5
 for a 1000 RPM change, which dwarfs Q (a 1 m position error costs ~100): the drone
-barely moves (FACTS.md §1). We read R per *kRPM*: the control inside the solver is
+barely moves (docs/mpc.md §2). We read R per *kRPM*: the control inside the solver is
 ``du = (Omega - hover_rpm) / control_scale_rpm`` with ``control_scale_rpm = 1000``, so
 R applies to ``du``. That reading is this one parameter; set it to 1 for the literal one.
 
 **What we add to the report's OCP, and why.**
 
 - A terminal cost ``terminal_weight * Q`` on zeta_N: without it N = 10 oscillates
-  9-15 cm around the target (FACTS.md §4). Measured on the model closed loop (N = 10):
+  9-15 cm around the target (docs/mpc.md §3). Measured on the model closed loop (N = 10):
   weight 10 still rings 2-7 cm around the target, 30 settles within ~1 cm, 100 within
   1 mm after 4.5 s, at +1 % closed-loop cost; we take 100.
 - The velocity and rate bounds are soft (L1 + L2 slack penalties): hard, they make the

@@ -381,7 +381,7 @@ def load_student_policy(
         )
     import torch
 
-    torch.set_num_threads(1)  # FACTS.md §4
+    torch.set_num_threads(1)  # docs/software.md §2
     model = load_student_sb3(path)
     meta = dict(getattr(model, STUDENT_META_KEY, None) or {})
     trained_env = dict(meta.get("env_options", {}))
