@@ -25,6 +25,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = sub.add_parser("env", help="CfOvertake-v0 steps per second (one process, vectorised)")
     env.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
     env.add_argument("--seconds", type=float, default=5.0, help="duration of each run (s)")
+    env.add_argument("--worlds", default="1,64,1024", help="world counts of the batched env")
     pol = sub.add_parser("policy", help="student vs acados-rti vs ipopt-seed, per action")
     pol.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
     pol.add_argument("--student", default="nn", help="nn (agents/student.zip) or a zip path")
@@ -45,7 +46,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from cf_overtake.envs.benchmark import format_table as env_table
         from cf_overtake.envs.benchmark import run_env_benchmark
 
-        report = run_env_benchmark(duration_s=args.seconds, json_path=args.json)
+        worlds = tuple(int(n) for n in args.worlds.split(",") if n)
+        report = run_env_benchmark(duration_s=args.seconds, json_path=args.json, worlds=worlds)
         print(env_table(report))
         if args.json:
             print(f"wrote {args.json}")
