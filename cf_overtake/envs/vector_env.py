@@ -174,6 +174,10 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._qpos, self._qvel, self._act = b.bind("qpos"), b.bind("qvel"), b.bind("act")
         self._ctrl, self._mocap = b.bind("ctrl"), b.bind("mocap_pos")
         self._userdata = b.bind("userdata")
+        self._state = b.state
+        default = mujoco.MjData(model)
+        self._default_state = np.empty(b.nstate)
+        mujoco.mj_getState(model, default, self._default_state, mujoco.mjtState.mjSTATE_INTEGRATION)
         self._randomised = (
             {name: b.expand(name) for name in _RANDOMISED_FIELDS}
             if self._randomization.active
@@ -236,7 +240,9 @@ class CfOvertakeVectorEnv(VectorEnv):
 
         :param seed: world i gets ``seed + i`` (or ``seed[i]`` from a sequence), as
             Gymnasium's sync vector env seeds its sub-envs.
-        :param options: the single env's reset options, for every reset world.
+        :param options: the single env's reset options, for every reset world. With
+            ``reset_mask``, the rows of the worlds not reset are zeros in the returned
+            observation (Gymnasium's sync vector env would return their last one).
         """
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
@@ -256,7 +262,8 @@ class CfOvertakeVectorEnv(VectorEnv):
             raise ValueError(
                 f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
             )
-        obs = self._reset_worlds(worlds, options)
+        obs = np.zeros((self.num_envs, *self.single_observation_space.shape), np.float32)
+        obs[worlds] = self._reset_worlds(worlds, options)
         self._needs_reset[worlds] = False
         return obs, self._info(np.zeros((self.num_envs, 4)) + self._hover_rpm, None)
 
@@ -301,7 +308,7 @@ class CfOvertakeVectorEnv(VectorEnv):
 
         if restarting.any():  # NextStep: the worlds that ended last step start afresh
             ids = np.flatnonzero(restarting)
-            obs[ids] = self._reset_worlds(ids, {})[ids]
+            obs[ids] = self._reset_worlds(ids, {})
             reward[ids] = 0.0
             terminated[ids] = truncated[ids] = done[ids] = False
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
@@ -312,7 +319,7 @@ class CfOvertakeVectorEnv(VectorEnv):
             info["_final_obs"] = done
             info["final_info"] = {k: v.copy() for k, v in info.items() if k[0] != "_"}
             info["_final_info"] = done
-            obs[ids] = self._reset_worlds(ids, {})[ids]
+            obs[ids] = self._reset_worlds(ids, {})
         return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -331,7 +338,9 @@ class CfOvertakeVectorEnv(VectorEnv):
         """Reset the worlds ``worlds`` as the single env's reset does; return the
         observations of all worlds (N, 26), valid for ``worlds``."""
         ids = self._ids
-        self._batch.reset(worlds.astype(np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
+        # mj_resetData of each world: its state row back to the model's defaults (a copy
+        # is ~100x cheaper than Batch.reset on a few worlds)
+        self._state[worlds] = self._default_state
         for i in worlds:
             scenario = self._scenario_for(int(i), options)
             if type(scenario).obstacle_state is not Scenario.obstacle_state:
@@ -359,12 +368,17 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._action_buffer[:, worlds] = self._hover_action
         start_pos, start_vel = self._obstacle_state(np.zeros(self.num_envs))
         self._mocap[worlds, ids.obstacle_mocap] = start_pos[worlds]
+        if self._ideal_sensing:  # only the reset rows (autoresets are every step at 1024)
+            rows = self._ego_state(worlds)
+            return _build_observations(
+                rows, self._target[worlds], start_pos[worlds], start_vel[worlds],
+                self._prev_action[worlds],
+            )  # fmt: skip
         state = self._ego_state()
-        if not self._ideal_sensing:
-            for i in worlds:
-                measured = self._measure(int(i), state, start_pos, start_vel)
-                self._observation_delay[i].reset(measured)
-        return self._observe(state, start_pos, start_vel, worlds)
+        for i in worlds:
+            measured = self._measure(int(i), state, start_pos, start_vel)
+            self._observation_delay[i].reset(measured)
+        return self._observe(state, start_pos, start_vel, worlds)[worlds]
 
     # ------------------------------------------------------------------ physics
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
@@ -402,10 +416,13 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._batch.step(nstep=self.n_substeps)
         return ud[:, rpm_sum : rpm_sum + 4] / self.n_substeps
 
-    def _ego_state(self) -> np.ndarray:
-        """The true 13-states (N, 13): p, q with qw >= 0, body velocity, body rates."""
+    def _ego_state(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The true 13-states (N, 13), or those of ``rows``: p, q with qw >= 0, body
+        velocity, body rates."""
         qpos, qvel = self._qpos, self._qvel
-        state = np.empty((self.num_envs, 13))
+        if rows is not None:
+            qpos, qvel = qpos[rows], qvel[rows]
+        state = np.empty((qpos.shape[0], 13))
         state[:, 0:7] = qpos[:, 0:7]
         flip = state[:, 3] < 0.0
         if flip.any():
