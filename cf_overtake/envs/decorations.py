@@ -8,7 +8,8 @@ it predicts over the horizon.
 
 :class:`FlightMarks` remembers what to draw (the trail grows with each rendered frame;
 the plan is whatever the caller showed last); :func:`decoration_markers` turns it into
-:class:`Marker` s; :func:`add_to_scene` writes them into a scene.
+:class:`Marker` s; :func:`add_to_scene` writes them into a scene. Trail and plan are
+GL lines, the keep-out is the model's own sphere made more visible.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ __all__ = [
     "OBSTACLE_PLAN_RGBA",
     "decoration_markers",
     "add_to_scene",
+    "restyle_keepout",
     "plan_positions",
 ]
 
@@ -46,7 +48,7 @@ TARGET_RGBA: Rgba = (0.1, 0.75, 0.2, 0.9)
 KEEPOUT_RGBA: Rgba = (0.9, 0.2, 0.1, 0.22)
 
 _SPHERE = mujoco.mjtGeom.mjGEOM_SPHERE
-_CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE
+_LINE = mujoco.mjtGeom.mjGEOM_LINE
 _CYLINDER = mujoco.mjtGeom.mjGEOM_CYLINDER
 _IDENTITY = np.eye(3).ravel()
 
@@ -62,7 +64,9 @@ class Decorations:
     :param obstacle_plan: the predicted obstacle positions last shown.
     :param text: time, separation and compute time written on rgb frames.
     :param trail_spacing_m: least distance between two stored trail points (m).
-    :param line_radius_m: radius of trail and plan segments (m).
+    :param line_px: width of the trail and plan lines (pixels; GL lines, ~10x cheaper to
+        draw in software than capsules).
+    :param point_radius_m: radius of the plan's stage markers (m).
     """
 
     trail: bool = True
@@ -71,8 +75,9 @@ class Decorations:
     plan: bool = True
     obstacle_plan: bool = True
     text: bool = True
-    trail_spacing_m: float = 0.01
-    line_radius_m: float = 0.003
+    trail_spacing_m: float = 0.015
+    line_px: float = 4.0
+    point_radius_m: float = 0.005
 
     @classmethod
     def coerce(cls, value: bool | Decorations | None) -> Decorations | None:
@@ -160,35 +165,39 @@ def plan_positions(plan_states: np.ndarray | None) -> np.ndarray | None:
 
 
 def decoration_markers(
-    deco: Decorations,
-    marks: FlightMarks,
-    target_m: np.ndarray,
-    obstacle_m: np.ndarray,
+    deco: Decorations, marks: FlightMarks, ego_m: np.ndarray, target_m: np.ndarray
 ) -> list[Marker]:
-    """The markers of one frame."""
+    """The markers of one frame (the keep-out is the model's own sphere, restyled by
+    :func:`restyle_keepout`)."""
     out: list[Marker] = []
-    r = deco.line_radius_m
+    w, r = deco.line_px, deco.point_radius_m
     if deco.trail and len(marks.trail_m) > 1:
-        out += _polyline(marks.trail_m, 0.8 * r, TRAIL_RGBA)
+        out += _polyline([*marks.trail_m, np.asarray(ego_m, float)], w, TRAIL_RGBA)
     if deco.target:
         t = np.asarray(target_m, dtype=float)
         floor = np.array([t[0], t[1], 0.001])
-        out += _polyline([t, floor], 0.5 * r, TARGET_RGBA)
+        out += _polyline([t, floor], 0.5 * w, TARGET_RGBA)
         out.append(Marker(_CYLINDER, (0.05, 0.05, 0.001), floor, _IDENTITY, TARGET_RGBA))
-    if deco.keepout:
-        size = (marks.keepout_radius_m,) * 3
-        out.append(Marker(_SPHERE, size, np.asarray(obstacle_m, float), _IDENTITY, KEEPOUT_RGBA))
     if deco.obstacle_plan and marks.obstacle_plan_m is not None:
         n = len(marks.obstacle_plan_m)
-        for k, p in enumerate(marks.obstacle_plan_m[1:], start=1):
-            alpha = OBSTACLE_PLAN_RGBA[3] * (1.0 - 0.7 * k / n)
+        for k, p in enumerate(marks.obstacle_plan_m[1::2], start=1):  # every other stage
+            alpha = OBSTACLE_PLAN_RGBA[3] * (1.0 - 0.6 * 2 * k / n)
             rgba = (*OBSTACLE_PLAN_RGBA[:3], alpha)
-            out.append(Marker(_SPHERE, (2 * r,) * 3, p, _IDENTITY, rgba, emission=0.5))
+            out.append(Marker(_SPHERE, (1.6 * r,) * 3, p, _IDENTITY, rgba, emission=0.5))
     if deco.plan and marks.plan_m is not None and len(marks.plan_m) > 1:
-        out += _polyline(list(marks.plan_m), r, PLAN_RGBA, emission=0.8)
-        for p in marks.plan_m[1:]:
-            out.append(Marker(_SPHERE, (1.8 * r,) * 3, p, _IDENTITY, PLAN_RGBA, emission=0.8))
+        out += _polyline(list(marks.plan_m), w, PLAN_RGBA, emission=0.8)
+        for p in marks.plan_m[2::2]:  # every other stage: a sphere costs ~0.1 ms to draw
+            out.append(Marker(_SPHERE, (r,) * 3, p, _IDENTITY, PLAN_RGBA, emission=0.8))
     return out
+
+
+def restyle_keepout(scene: mujoco.MjvScene, keepout_geom: int) -> None:
+    """Make the model's keep-out sphere more visible in this frame (scene only)."""
+    for i in range(scene.ngeom):
+        g = scene.geoms[i]
+        if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid == keepout_geom:
+            g.rgba[:] = KEEPOUT_RGBA
+            return
 
 
 def add_to_scene(scene: mujoco.MjvScene, markers: list[Marker]) -> int:
@@ -206,28 +215,22 @@ def add_to_scene(scene: mujoco.MjvScene, markers: list[Marker]) -> int:
     return added
 
 
-def _polyline(points: list[np.ndarray], radius_m: float, rgba: Rgba, emission: float = 0.0):
+def _polyline(
+    points: list[np.ndarray], width_px: float, rgba: Rgba, emission: float = 0.0
+) -> list[Marker]:
+    """GL line segments through ``points`` (what ``mjv_connector`` makes), as markers."""
     out = []
+    scratch = mujoco.MjvGeom()
     for a, b in zip(points[:-1], points[1:], strict=True):
-        seg = _capsule(np.asarray(a, float), np.asarray(b, float), radius_m, rgba, emission)
-        if seg is not None:
-            out.append(seg)
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        if np.linalg.norm(b - a) < 1e-9:
+            continue
+        mujoco.mjv_connector(scratch, _LINE, width_px, a, b)
+        size = (float(scratch.size[0]), float(scratch.size[1]), float(scratch.size[2]))
+        out.append(
+            Marker(_LINE, size, scratch.pos.copy(), scratch.mat.ravel().copy(), rgba, emission)
+        )
     return out
-
-
-def _capsule(
-    a: np.ndarray, b: np.ndarray, radius_m: float, rgba: Rgba, emission: float
-) -> Marker | None:
-    """A capsule from a to b (what ``mjv_connector`` makes), as a marker."""
-    d = b - a
-    length = float(np.linalg.norm(d))
-    if length < 1e-9:
-        return None
-    q = np.zeros(4)
-    mujoco.mju_quatZ2Vec(q, d / length)
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, q)
-    return Marker(_CAPSULE, (radius_m, radius_m, 0.5 * length), 0.5 * (a + b), mat, rgba, emission)
 
 
 def _positions_or_none(value: np.ndarray | None, name: str) -> np.ndarray | None:

@@ -5,9 +5,9 @@ Cameras (:class:`CameraName`):
 ========== =========================================================================
 name       what it shows
 ========== =========================================================================
-chase      behind and above the ego (0.6 m, 25 deg down), looking along its path:
-           the heading of its horizontal velocity, or towards the target when it
-           hovers, smoothed over ~0.4 s (the default)
+chase      behind and above the ego (0.7 m, 30 deg down, 20 deg to the side), looking
+           along its path: the heading of its horizontal velocity, or towards the
+           target when it hovers, smoothed over ~0.4 s (the default)
 wide       the whole manoeuvre: start, target and the obstacle's path in the frame,
            seen from the side of the start -> target line, fixed per episode
 overview   the MJCF's fixed camera ``overview`` (about 2 m away)
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from enum import StrEnum
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -34,9 +35,10 @@ from cf_overtake.envs.decorations import (
     Marker,
     add_to_scene,
     decoration_markers,
+    restyle_keepout,
 )
 from cf_overtake.envs.model import CAMERA as OVERVIEW_CAMERA
-from cf_overtake.envs.model import mujoco
+from cf_overtake.envs.model import KEEPOUT_GEOM, mujoco
 
 __all__ = [
     "CameraName",
@@ -48,6 +50,13 @@ __all__ = [
 ]
 
 RENDER_MODES = ("human", "rgb_array")
+ENCODER: dict[str, Any] = {
+    "codec": "libx264",
+    "macro_block_size": 16,
+    "ffmpeg_params": ["-preset", "veryfast"],
+}
+"""imageio's ffmpeg settings of every mp4: H.264 at the "veryfast" preset (a 640 x 480
+frame in ~5 ms instead of ~9 ms at the default "medium", files ~20 % smaller)."""
 
 
 class CameraName(StrEnum):
@@ -83,6 +92,8 @@ class ChaseCamera:
 
     :param distance_m: camera to look-at point (m).
     :param elevation_deg: downward tilt (deg, negative looks down).
+    :param side_deg: the camera stands this far round from straight behind (deg), so
+        what lies ahead on the path (the other drone) is not hidden behind the ego.
     :param lead_m: the look-at point lies this far ahead of the ego along its heading (m),
         so the path in front of it (and the plan) fills the frame.
     :param time_constant_s: smoothing of the heading (s).
@@ -91,13 +102,15 @@ class ChaseCamera:
 
     def __init__(
         self,
-        distance_m: float = 0.6,
-        elevation_deg: float = -25.0,
+        distance_m: float = 0.7,
+        elevation_deg: float = -30.0,
+        side_deg: float = 20.0,
         lead_m: float = 0.12,
         time_constant_s: float = 0.4,
         min_speed_mps: float = 0.05,
     ) -> None:
         self.distance_m, self.elevation_deg, self.lead_m = distance_m, elevation_deg, lead_m
+        self.side_deg = side_deg
         self.time_constant_s, self.min_speed_mps = time_constant_s, min_speed_mps
         self.reset()
 
@@ -127,7 +140,7 @@ class ChaseCamera:
             if mixed is not None:  # None only when turning exactly round
                 self._heading = mixed
         h = self._heading
-        azimuth = math.degrees(math.atan2(h[1], h[0]))
+        azimuth = math.degrees(math.atan2(h[1], h[0])) + self.side_deg
         return _free_camera(ego + self.lead_m * h, self.distance_m, azimuth, self.elevation_deg)
 
 
@@ -187,6 +200,7 @@ class SceneView:
         self._wide: tuple[Any, Any] | None = None  # (scenario, camera)
         self._renderer: Any = None
         self._window: Any = None
+        self._keepout_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, KEEPOUT_GEOM)
 
     def show_plan(
         self,
@@ -215,7 +229,7 @@ class SceneView:
         cam = self._camera(name, time_s, ego, target, scenario)
         markers: list[Marker] = []
         if self.decorations is not None:
-            markers = decoration_markers(self.decorations, self.marks, target, obstacle)
+            markers = decoration_markers(self.decorations, self.marks, ego, target)
         lines = self._caption_lines(time_s, ego, obstacle)
         if self.render_mode == "human":
             self._render_window(data, cam, markers, lines)
@@ -223,6 +237,8 @@ class SceneView:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
         self._renderer.update_scene(data, camera=cam)
+        if self.decorations is not None and self.decorations.keepout:
+            restyle_keepout(self._renderer.scene, self._keepout_geom)
         add_to_scene(self._renderer.scene, markers)
         frame = self._renderer.render()
         return caption(frame, lines) if lines else frame
@@ -287,20 +303,34 @@ class SceneView:
 def caption(frame: np.ndarray, lines: list[str], font_px: int = 0) -> np.ndarray:
     """``frame`` with ``lines`` of text on a dark band at its top-left (PIL's font).
 
+    Only the band is handed to PIL (a whole-frame round trip costs ~2 ms at 640 x 480).
+
     :param font_px: font height in pixels (0: 1/28 of the frame height, at least 10).
     """
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
 
     size = font_px or max(10, frame.shape[0] // 28)
-    font = ImageFont.load_default(size=size)
-    image = Image.fromarray(frame)
-    draw = ImageDraw.Draw(image, "RGBA")
+    font = _font(size)
     pad, step = size // 3 + 2, int(size * 1.25)
-    width = max(int(draw.textlength(line, font=font)) for line in lines)
-    draw.rectangle((0, 0, width + 2 * pad, 2 * pad + step * len(lines)), fill=(0, 0, 0, 150))
+    width = max(int(font.getlength(line)) for line in lines) + 2 * pad
+    height = 2 * pad + step * len(lines)
+    width, height = min(width, frame.shape[1]), min(height, frame.shape[0])
+    out = np.array(frame)  # the renderer may reuse its buffer
+    band = out[:height, :width].astype(np.uint16)
+    band = (band * 105 // 255).astype(np.uint8)  # black at ~60 % opacity
+    image = Image.fromarray(band)
+    draw = ImageDraw.Draw(image)
     for i, line in enumerate(lines):
-        draw.text((pad, pad + i * step), line, font=font, fill=(255, 255, 255, 255))
-    return np.asarray(image)
+        draw.text((pad, pad + i * step), line, font=font, fill=(255, 255, 255))
+    out[:height, :width] = np.asarray(image)
+    return out
+
+
+@cache
+def _font(size_px: int) -> Any:
+    from PIL import ImageFont
+
+    return ImageFont.load_default(size=size_px)  # Pillow's bundled font: no download
 
 
 def write_episode_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 50.0) -> Path:
@@ -322,7 +352,7 @@ def write_episode_video(frames: Iterable[np.ndarray], path: str | Path, fps: flo
     path.parent.mkdir(parents=True, exist_ok=True)
     shape: tuple[int, ...] | None = None
     count = 0
-    with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=16) as writer:
+    with imageio.get_writer(path, fps=fps, **ENCODER) as writer:
         for frame in frames:
             image = np.asarray(frame)
             if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
