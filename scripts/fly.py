@@ -14,13 +14,35 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 from cf_overtake.hardware.app import FlyArgs, main, parse_faults, parse_seeds
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line on stderr and exit 2 (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"fly.py: {message} (see --help)\n")
+
+
+def _one_line(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """argparse shows a type's ValueError as 'invalid value': keep our message."""
+
+    def wrapped(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    wrapped.__name__ = parse.__name__
+    return wrapped
+
+
 def parse_args(argv: list[str] | None = None) -> FlyArgs:
     """Command line -> :class:`FlyArgs` (see its docstring for every field)."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = _OneLineParser(description=__doc__.split("\n")[0])
     p.add_argument("--policy", default="mpc", help="mpc, nn or a path to a saved policy")
     p.add_argument(
         "--uri",
@@ -90,13 +112,13 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
     )
     sim.add_argument(
         "--faults",
-        type=parse_faults,
+        type=_one_line(parse_faults),
         default=(),
         help="fault campaign: all, or e.g. link_drop,packet_loss",
     )
     sim.add_argument(
         "--seeds",
-        type=parse_seeds,
+        type=_one_line(parse_seeds),
         default=(0, 1, 2, 3, 4),
         help="seeds of the fault campaign, e.g. 0-4 or 1,5,9",
     )

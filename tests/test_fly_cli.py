@@ -213,3 +213,76 @@ def test_fault_campaign_with_the_mpc_every_case_ends_safely(tmp_path: Path) -> N
     assert summary["safe"] == summary["total"] == 10
     assert not any(case["geofence_breach"] for case in summary["cases"])
     assert not any(c["breach_after_loop"] for c in summary["cases"] if c["fault"] != "link_drop")
+
+
+# ---------------------------------------------------------------------- validation first
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--sim", "--seeds", ","], "give no seed"),
+        (["--sim", "--faults", "all", "--seeds", ","], "give no seed"),
+        (["--sim", "--uplink-ms", "-5"], "--uplink-ms"),
+        (["--sim", "--downlink-ms", "nan"], "--downlink-ms"),
+        (["--sim", "--policy-timeout", "0"], "--policy-timeout"),
+        (["--sim", "--packet-loss", "1.5"], "--packet-loss"),
+        (["--sim", "--fast", "--no-live", "--out", "/proc/flightlog"], "--out /proc/flightlog"),
+        (["--sim", "--json", "/proc/x.json"], "--json /proc/x.json"),
+        (["--sim", "--json", "/tmp"], "is a folder"),
+        (["--sim", "--control", "wings"], "--control"),
+    ],
+)
+def test_bad_arguments_and_output_paths_fail_before_flying_in_one_line(
+    argv: list[str], message: str, capsys, load_script
+) -> None:
+    with (
+        patch.object(app, "fly", side_effect=AssertionError("flew")) as flown,
+        patch.object(app, "_load_policy", side_effect=AssertionError("loaded")),
+    ):
+        try:
+            code = app.main(load_script("fly").parse_args(argv))
+        except SystemExit as exit_:  # argparse's own errors
+            code = exit_.code
+    assert code == 2
+    flown.assert_not_called()
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+class _Interrupts:
+    """SimLink.sleep_until that raises KeyboardInterrupt at the given link times (s)."""
+
+    def __init__(self, *times_s: float) -> None:
+        from cf_overtake.hardware.sim_link import SimLink
+
+        self.times = list(times_s)
+        self.original = SimLink.sleep_until
+
+    def patch(self):
+        def sleep_until(link, t_s: float) -> None:
+            self.original(link, t_s)
+            if self.times and link.now() >= self.times[0]:
+                self.times.pop(0)
+                raise KeyboardInterrupt
+
+        return sleep_until
+
+
+@pytest.mark.parametrize("presses", [1, 2], ids=["one Ctrl-C", "two Ctrl-C"])
+def test_ctrl_c_exits_130_and_leaves_a_readable_flight_log(presses: int, tmp_path, capsys):
+    from cf_overtake.hardware.sim_link import SimLink
+
+    interrupts = _Interrupts(*[7.0, 7.6][:presses])  # in the policy phase, then landing
+    args = FlyArgs(sim=True, fast=True, live=False, figures=False, out_dir=str(tmp_path))
+    with (
+        patch.object(app, "_load_policy", return_value=GoToPolicy()),
+        patch.object(SimLink, "sleep_until", interrupts.patch()),
+    ):
+        assert app.main(args) == 130
+    err = capsys.readouterr().err
+    assert f"flight log: {tmp_path / 'flight.npz'}" in err and "Traceback" not in err
+    log = np.load(tmp_path / "flight.npz")
+    assert {"takeoff", "policy"} <= set(log["phase"].tolist())
+    assert len(log["t_s"]) > 100

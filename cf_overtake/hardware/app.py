@@ -14,9 +14,12 @@ for bad arguments); :func:`main` turns them into a one-line message and an exit 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
+import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -27,10 +30,19 @@ from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.scenarios import SCENARIO_NAMES, Scenario, make_scenario
 from cf_overtake.hardware.flight import FlightConfig, FlightResult, fly
 from cf_overtake.hardware.link import Link, LinkError
-from cf_overtake.hardware.telemetry import LiveView, plot_flight
+from cf_overtake.hardware.telemetry import FlightLog, LiveView, plot_flight
 from cf_overtake.policies.base import Policy
 
-__all__ = ["FlyArgs", "PolicyLoadError", "run", "main", "parse_seeds", "parse_faults"]
+__all__ = [
+    "FlyArgs",
+    "FlightInterrupted",
+    "PolicyLoadError",
+    "run",
+    "main",
+    "parse_seeds",
+    "parse_faults",
+    "check_output_path",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -91,14 +103,18 @@ class FlyArgs:
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"0-4"`` or ``"1,5,9"`` -> seeds."""
+    """``"0-4"`` or ``"1,5,9"`` -> seeds; at least one."""
     try:
-        if "-" in text and "," not in text:
+        if "-" in text.strip()[1:] and "," not in text:
             low, high = (int(part) for part in text.split("-", 1))
-            return tuple(range(low, high + 1))
-        return tuple(int(part) for part in text.split(",") if part.strip())
+            seeds = tuple(range(low, high + 1))
+        else:
+            seeds = tuple(int(part) for part in text.split(",") if part.strip())
     except ValueError:
         raise ValueError(f"seeds must look like 0-4 or 1,5,9, got {text!r}") from None
+    if not seeds:
+        raise ValueError(f"seeds {text!r} give no seed; use e.g. 0-4 or 1,5,9")
+    return seeds
 
 
 def parse_faults(text: str) -> tuple[str, ...]:
@@ -116,7 +132,35 @@ def parse_faults(text: str) -> tuple[str, ...]:
     return names
 
 
+def check_output_path(path: str | None, *, directory: bool, what: str) -> None:
+    """Refuse, before anything flies, an output path that cannot be written.
+
+    :param path: the path (None = not asked for, ``-`` = stdout for a file).
+    :param directory: the path is a folder to create (else a file).
+    :param what: the option's name, for the message.
+    :raises ValueError: with the path and why.
+    """
+    if path is None or (path == "-" and not directory):
+        return
+    target = Path(path)
+    folder = target if directory else target.parent
+    if directory and target.exists() and not target.is_dir():
+        raise ValueError(f"{what} {path}: exists and is not a folder")
+    if not directory and target.is_dir():
+        raise ValueError(f"{what} {path}: is a folder; give a file name")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".fly-write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(
+            f"{what} {path}: cannot write there ({exc.strerror or exc}); choose another path"
+        ) from None
+
+
 def _check(args: FlyArgs) -> None:
+    """Every argument and output path, before anything connects, loads or flies."""
     if args.scenario not in SCENARIO_NAMES:
         raise ValueError(f"unknown scenario {args.scenario!r}; choose from {list(SCENARIO_NAMES)}")
     if args.control not in (None, "attitude", "rotor_speeds"):
@@ -133,6 +177,29 @@ def _check(args: FlyArgs) -> None:
     )
     if not args.sim and any(v not in (None, 0.0) for v in sim_only):
         raise ValueError("the fault options simulate the radio: add --sim")
+    for name, value in (("--uplink-ms", args.uplink_ms), ("--downlink-ms", args.downlink_ms)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} is a latency in ms, >= 0; got {value}")
+    if not (math.isfinite(args.policy_timeout_s) and args.policy_timeout_s > 0):
+        raise ValueError(
+            f"--policy-timeout is the policy's time to reach the target in s, > 0; "
+            f"got {args.policy_timeout_s}"
+        )
+    if not 0.0 <= args.packet_loss < 1.0:
+        raise ValueError(f"--packet-loss is a probability in [0, 1); got {args.packet_loss}")
+    for name, value in (
+        ("--link-drop-at", args.link_drop_at_s),
+        ("--latency-spike-at", args.latency_spike_at_s),
+        ("--freeze-estimator-at", args.freeze_estimator_at_s),
+    ):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} is a time in s, >= 0; got {value}")
+    if args.faults and not args.seeds:
+        raise ValueError("--seeds gives no seed: the campaign would have 0 cases (e.g. 0-4)")
+    if args.faults and args.out_dir is not None:
+        raise ValueError("--out is for a single flight; a campaign writes --json")
+    check_output_path(args.out_dir, directory=True, what="--out")
+    check_output_path(args.json_path, directory=False, what="--json")
 
 
 def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
@@ -225,20 +292,68 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
+class FlightInterrupted(KeyboardInterrupt):
+    """Ctrl-C ended the flight (after the stop sequence); the log, if asked for, is saved.
+
+    :param log_path: where the flight log went (None without ``--out``).
+    """
+
+    def __init__(self, log_path: Path | None) -> None:
+        super().__init__()
+        self.log_path = log_path
+
+
+class _NoInterrupts:
+    """Ignore Ctrl-C while the flight log is written (a second Ctrl-C must not lose it)."""
+
+    def __enter__(self) -> None:
+        self._previous = None
+        with contextlib.suppress(ValueError):  # not the main thread: nothing to guard
+            self._previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _save_log(log: FlightLog, out_dir: str | None) -> dict[str, str]:
+    if out_dir is None:
+        return {}
+    with _NoInterrupts():
+        return {k: str(v) for k, v in log.save(Path(out_dir)).items()}
+
+
 def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
-    """One flight; returns the result and its JSON summary (files written if asked)."""
+    """One flight; returns the result and its JSON summary (files written if asked).
+
+    The flight log is written to ``out_dir`` whatever happens once the link is open
+    (a finished flight, an error, Ctrl-C), with Ctrl-C ignored while it is written.
+
+    :raises FlightInterrupted: on Ctrl-C (the log saved first).
+    """
     _check(args)
     scenario = make_scenario(args.scenario, _rng(args.seed))
     config = _flight_config(args)
     link = _make_link(args, scenario)
     live = LiveView(enabled=args.live)
+    log = FlightLog()
     start = time.monotonic()
-    with link:
-        policy = _load_policy(args, config)
-        config = replace(config, control=policy_control(policy, args.control))
-        result = fly(link, policy, scenario, config, live=live)
-        if args.sim:
-            link.run_for(1.0)  # type: ignore[attr-defined]  # let the drone settle
+    saved: dict[str, str] = {}
+    try:
+        with link:
+            policy = _load_policy(args, config)
+            config = replace(config, control=policy_control(policy, args.control))
+            result = fly(link, policy, scenario, config, live=live, log=log)
+            if args.sim:
+                link.run_for(1.0)  # type: ignore[attr-defined]  # let the drone settle
+    except KeyboardInterrupt:
+        live.close()
+        log.metadata["interrupted"] = 1
+        saved = _save_log(log, args.out_dir)
+        raise FlightInterrupted(Path(saved["npz"]) if saved else None) from None
+    finally:
+        if not saved and len(log):
+            saved = _save_log(log, args.out_dir)
     summary = {
         "mode": "sim" if args.sim else "radio",
         "fast": args.fast,
@@ -251,8 +366,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     }
     if args.out_dir is not None:
         out = Path(args.out_dir)
-        paths = result.log.save(out)
-        summary["files"] = {k: str(v) for k, v in paths.items()}
+        summary["files"] = dict(saved)
         if args.figures and len(result.log):
             title = f"{args.policy} / {scenario.name}: {result.outcome} ({result.reason})"
             summary["files"]["figure"] = str(plot_flight(result.log, out / "flight.png", title))
@@ -307,8 +421,11 @@ def _rng(seed: int) -> Any:
 def main(args: FlyArgs) -> int:
     """Run and turn every expected failure into one line on stderr; the exit code.
 
-    0: flown (or campaign all safe); 1: campaign with unsafe cases; 2: could not fly
-    (no radio, no connection, low battery, bad arguments); 130: interrupted.
+    0: flown to the target and landed (a dry run: done; a campaign: every case safe);
+    1: flown, but the target was not reached or the flight did not end in a landing
+    (a campaign: unsafe cases); 2: could not fly (no radio, no connection, a refusing
+    supervisor, low battery, bad arguments); 130: interrupted (Ctrl-C), after the stop
+    sequence; the flight log's path is printed.
     """
     try:
         summary = run(args)
@@ -318,6 +435,11 @@ def main(args: FlyArgs) -> int:
     except (ValueError, FileNotFoundError, PolicyLoadError) as exc:
         print(f"fly.py: {exc}", file=sys.stderr)
         return 2
+    except FlightInterrupted as stop:
+        where = f"flight log: {stop.log_path}" if stop.log_path else "no flight log (no --out)"
+        print(f"\nfly.py: interrupted: motors stopped (stop and notify sent); {where}",
+              file=sys.stderr)  # fmt: skip
+        return 130
     except KeyboardInterrupt:
         print("\nfly.py: interrupted: motors stopped (stop and notify sent)", file=sys.stderr)
         return 130
@@ -325,6 +447,12 @@ def main(args: FlyArgs) -> int:
         return 0 if summary["safe"] == summary["total"] else 1
     if args.dry_run:
         print(f"dry run: {summary['policy_ticks']} setpoints computed, none sent")
+        return 0
+    if summary["interrupted"]:
+        where = summary.get("files", {}).get("npz", "no flight log (no --out)")
+        print(f"fly.py: interrupted (Ctrl-C): {summary['outcome']}; flight log: {where}",
+              file=sys.stderr)  # fmt: skip
+        return 130
     elif not args.json_path:
         outcome = summary["outcome"]
         reached = "reached the target" if summary["reached_target"] else "did not reach it"
@@ -333,4 +461,4 @@ def main(args: FlyArgs) -> int:
         print(f"{outcome}: {summary['reason']} ({reached}{final_txt})")
     if "files" in summary and not args.json_path:
         print(f"flight log: {summary['files']['npz']}")
-    return 0
+    return 0 if summary["reached_target"] and summary["outcome"] == "landed" else 1

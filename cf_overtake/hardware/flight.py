@@ -86,6 +86,7 @@ class _Flight:
         params: CrazyflieParams,
         firmware: FirmwareParams,
         live: LiveView,
+        log: FlightLog | None = None,
     ) -> None:
         self.link = link
         self.scenario = scenario
@@ -104,7 +105,7 @@ class _Flight:
         )
         self.hover = HoverController(params)
         self.hover_thrust_n = params.weight_n
-        self.log = FlightLog()
+        self.log = log if log is not None else FlightLog()
         self.result = FlightResult(Outcome.STOPPED, "not flown", log=self.log)
         self.target = np.asarray(scenario.target_m, dtype=float)
         self.start = np.asarray(scenario.start_m, dtype=float)
@@ -593,6 +594,7 @@ def fly(
     params: CrazyflieParams = DEFAULT_PARAMS,
     firmware: FirmwareParams = DEFAULT_FIRMWARE,
     live: LiveView | None = None,
+    log: FlightLog | None = None,
 ) -> FlightResult:
     """Fly one flight on an **open** link (see the module doc for the sequence).
 
@@ -602,6 +604,8 @@ def fly(
     :param config: flight settings.
     :param supervisor: the safety supervisor (one from params if None).
     :param live: the live terminal view (none if None).
+    :param log: the flight log to append to (the caller's, so it survives a Ctrl-C);
+        a new one if None.
     :raises LinkError: no estimate, low battery (:class:`LowBatteryError`), link errors.
     :raises KeyboardInterrupt: on a second Ctrl-C, after the stop sequence was sent.
     """
@@ -614,5 +618,6 @@ def fly(
         params,
         firmware,
         live or LiveView(enabled=False),
+        log,
     )
     return flight.run()
