@@ -126,3 +126,16 @@ def test_iterated_expert_sets_the_public_rti_iterations() -> None:
     teacher = iterated_expert(expert, 3)
     assert teacher.config.rti_iterations == teacher.config.rti_warmup_iterations == 3
     assert teacher.settings == expert.settings and expert.config.rti_iterations == 1
+
+
+def test_a_zip_that_is_not_a_student_is_a_clear_error(tmp_path: Path) -> None:
+    import zipfile
+
+    path = tmp_path / "other.zip"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("hello.txt", "hi")
+    with pytest.raises(ValueError, match="not a saved student"):
+        load_policy(path)
+    (tmp_path / "text.zip").write_text("not a zip")
+    with pytest.raises(ValueError, match="zip"):
+        load_policy(tmp_path / "text.zip")

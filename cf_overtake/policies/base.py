@@ -8,7 +8,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "PolicyDiagnostics", "ScenarioAware", "RecordsApplied", "ShadowExpert"]
+__all__ = [
+    "Policy",
+    "PolicyDiagnostics",
+    "ScenarioAware",
+    "RecordsApplied",
+    "ShadowExpert",
+    "Filtering",
+]
 
 
 @dataclass
@@ -81,3 +88,12 @@ class ShadowExpert(Policy, RecordsApplied, Protocol):
     """World-frame acceleration disturbance estimate (3,) (m/s^2)."""
     env: Any
     """The :class:`~cf_overtake.policies.mpc_policy.EnvSpec` it acts in."""
+
+
+@runtime_checkable
+class Filtering(Protocol):
+    """A policy that sometimes applies another policy's action instead of its own (the
+    safety filter); its ``diagnostics.status`` starts with ``"filtered"`` on those steps."""
+
+    interventions: int
+    """Steps of this episode on which the other action was applied."""

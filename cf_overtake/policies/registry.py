@@ -109,7 +109,13 @@ def _load_student(path: Path, env_config: dict[str, Any], **overrides: Any) -> P
             f"{sorted(overrides)} configure the MPC; the student alone has no use for "
             "them (add safety_filter=True / --filter to give them to its safety filter)"
         )
-    student = load_student_policy(path, env_config, **student_options)
+    try:
+        student = load_student_policy(path, env_config, **student_options)
+    except AssertionError as e:  # SB3 asserts on a zip without its model data
+        raise ValueError(
+            f"{path} is not a saved student (a stable-baselines3 PPO zip as written by "
+            f"scripts/distill.py): {e}"
+        ) from None
     if not filtered:
         return student
     from cf_overtake.policies.safety_filter import SafetyFilter
