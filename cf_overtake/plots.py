@@ -15,7 +15,27 @@ from cf_overtake import quaternion as quat  # noqa: E402
 from cf_overtake.dynamics import POS, QUAT, RATE, VEL  # noqa: E402
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams  # noqa: E402
 
-__all__ = ["plot_trajectory_3d", "plot_states", "plot_controls", "save_flight_figures"]
+__all__ = [
+    "plot_trajectory_3d",
+    "plot_states",
+    "plot_controls",
+    "save_flight_figures",
+    "set_equal_aspect",
+]
+
+
+def set_equal_aspect(ax: plt.Axes, points_m: np.ndarray, margin_m: float = 0.05) -> None:
+    """Limits of a 3-D axes that hold ``points_m`` (K, 3) with one scale on all three
+    axes (a sphere looks like a sphere): the box is as long on each axis as its data."""
+    lo = points_m.min(axis=0) - margin_m
+    hi = points_m.max(axis=0) + margin_m
+    span = np.maximum(hi - lo, 0.1)  # a flat path still gets some depth
+    centre = 0.5 * (lo + hi)
+    lo, hi = centre - span / 2, centre + span / 2
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(span / span.max()))
 
 
 def _sphere(ax: plt.Axes, centre: np.ndarray, radius: float, color: str, alpha: float) -> None:
@@ -60,7 +80,10 @@ def plot_trajectory_3d(
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_box_aspect((1, 1, 0.7))
+    shown = [p, np.atleast_2d(target_m)]
+    if obstacle_m is not None and np.all(np.isfinite(obstacle_m)):
+        shown += [obstacle_m, obstacle_m[k] + keepout_radius_m * np.vstack([np.eye(3), -np.eye(3)])]
+    set_equal_aspect(ax, np.vstack(shown))
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=7)
     return _save(fig, path)
