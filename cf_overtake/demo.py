@@ -5,7 +5,9 @@
 2. speed: a short ipopt-seed (the report's method) vs real-time solver comparison;
 3. MuJoCo: the expert flies CfOvertake-v0 on the report's scenario and on an overtake of
    a moving drone, with one step of action delay, start jitter and mass +-10 %
-   (figures, an mp4 and metrics per scenario).
+   (figures, metrics and videos per scenario: the chase camera with the plan drawn,
+   ``mpc_<scenario>.mp4``, and the whole manoeuvre, ``mpc_<scenario>_wide.mp4``);
+4. a side-by-side video of the expert and the student on the overtake, same seed.
 """
 
 from __future__ import annotations
@@ -68,7 +70,25 @@ def run_mujoco_demo(
         )
         m.pop("config")
         metrics[scenario] = m
+        film_wide(config, out_dir / "mujoco" / f"mpc_{scenario}_wide.mp4")
     return metrics
+
+
+def film_wide(config: Any, path: Path) -> Path:
+    """The first episode of ``config`` from the wide camera, decorations on."""
+    import gymnasium as gym
+
+    from cf_overtake.policies import load_policy
+    from cf_overtake.video import film_episode
+
+    kwargs = {**config.env_kwargs(), "render_mode": "rgb_array", "decorations": True}
+    env = gym.make("CfOvertake-v0", max_episode_steps=config.max_steps, **kwargs, camera="wide")
+    try:
+        policy = load_policy(config.policy, config.env_kwargs(), **config.policy_options)
+        film_episode(env, policy, config.seed, path, label=str(config.policy))
+    finally:
+        env.close()
+    return path
 
 
 def main(out_dir: Path | None = None) -> Path:
@@ -81,5 +101,11 @@ def main(out_dir: Path | None = None) -> Path:
     speed = run_mpc_benchmark(quick=True)
     metrics["solver_speed_quick"] = {"cases": speed["cases"], "speedup": speed["speedup"]}
     metrics["mujoco"] = run_mujoco_demo(out)
+    from cf_overtake.evaluate import EvalConfig
+    from cf_overtake.video import compare_video
+
+    metrics["compare_video"] = compare_video(
+        EvalConfig(scenario="overtake"), ("mpc", "nn"), out / "mujoco" / "mpc_vs_nn_overtake.mp4"
+    )
     write_json(out / "metrics.json", metrics)
     return out

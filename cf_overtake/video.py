@@ -111,8 +111,9 @@ def film_episode(env: Any, policy: Policy, seed: int, path: str | Path, label: s
         return run_episode(env, ShowPlan(policy, view, label), seed, record=True, frames=frames)
 
 
-def side_by_side(frames: list[np.ndarray], gap_px: int = 4) -> np.ndarray:
-    """Frames of equal height next to each other, with a dark gap between them."""
+def side_by_side(frames: list[np.ndarray], gap_px: int = 16) -> np.ndarray:
+    """Frames of equal height next to each other, with a dark gap between them (16 px
+    keeps two 640-wide panels a multiple of H.264's 16-pixel blocks)."""
     h = frames[0].shape[0]
     gap = np.full((h, gap_px, 3), 20, np.uint8)
     parts: list[np.ndarray] = []
