@@ -4,11 +4,21 @@ the dataclass fields they fill (so a default is written once)."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 from dataclasses import MISSING, fields
+from pathlib import Path
 from typing import Any, NoReturn
 
-__all__ = ["OneLineParser", "field_default", "EXIT_USAGE", "EXIT_INTERRUPTED"]
+__all__ = [
+    "OneLineParser",
+    "field_default",
+    "check_output_file",
+    "check_output_folder",
+    "EXIT_USAGE",
+    "EXIT_INTERRUPTED",
+]
 
 EXIT_USAGE = 2
 """Exit code of a bad argument or input."""
@@ -36,3 +46,31 @@ def field_default(cls: type, name: str) -> Any:
             if f.default_factory is not MISSING:
                 return f.default_factory()
     raise KeyError(f"{cls.__name__} has no field {name!r} with a default")
+
+
+def check_output_folder(folder: str | Path, what: str) -> None:
+    """``folder`` (created if missing) accepts a new file, else ``ValueError`` naming
+    ``what`` (e.g. ``"--plots out/"``)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{what}: {folder} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+            pass
+    except OSError as e:
+        raise ValueError(f"{what}: cannot write into {folder} ({e.strerror or e})") from None
+
+
+def check_output_file(path: str | Path, what: str, suffix: str | None = None) -> None:
+    """``path`` can be written as a file (its folder is created if missing), else
+    ``ValueError`` naming ``what`` (e.g. ``"--json"``).
+
+    :param suffix: the file kind required, e.g. ``".mp4"``.
+    """
+    path = Path(path)
+    if path.is_dir() or str(path).endswith(os.sep):
+        raise ValueError(f"{what} {path} is a folder: give a file name")
+    if suffix is not None and path.suffix.lower() != suffix:
+        raise ValueError(f"{what} {path}: the file is written as {suffix}")
+    check_output_folder(path.parent, f"{what} {path}")

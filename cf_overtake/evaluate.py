@@ -1,16 +1,23 @@
 """Evaluate a policy on CfOvertake-v0: episodes in parallel over processes, metrics,
 figures and a video of a representative episode.
 
-The evaluator talks to the policy only through :class:`cf_overtake.policies.Policy`.
+Nothing finished is lost: every argument and output path is checked before the first
+episode; the JSON is rewritten after every episode (``"complete": false`` until the
+last one), and on Ctrl-C it keeps what finished, marked ``"interrupted": true``.
+
+The evaluator talks to the policy only through :class:`cf_overtake.policies.Policy`
+(and the optional :class:`~cf_overtake.policies.base.ScenarioAware` and
+:class:`~cf_overtake.policies.base.Filtering` capabilities).
 """
 
 from __future__ import annotations
 
-import json
+import math
 import multiprocessing as mp
 import os
+import signal
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +27,17 @@ from tqdm.auto import tqdm
 
 from cf_overtake.jsonio import to_jsonable, write_json
 
-__all__ = ["EvalConfig", "EpisodeResult", "evaluate", "run_episode", "aggregate"]
+__all__ = [
+    "EvalConfig",
+    "EpisodeResult",
+    "EvaluationInterrupted",
+    "evaluate",
+    "run_episode",
+    "aggregate",
+    "check_output_paths",
+    "registered_episode_limit",
+    "EXPERT_FLIES_MOST",
+]
 
 DEFAULT_ENV_OPTIONS: dict[str, Any] = {
     "action_delay_steps": 1,
@@ -29,6 +46,32 @@ DEFAULT_ENV_OPTIONS: dict[str, Any] = {
 }
 """Default realism of an evaluation: one control step of action delay (the report's
 tau_t), start jitter of +-5 cm per axis, mass +-10 %."""
+
+EXPERT_FLIES_MOST = 0.5
+"""Intervention rate above which a filtered student's results are the expert's: the
+report says so (``expert_flew_most_steps``)."""
+
+ENV_ID = "CfOvertake-v0"
+
+
+def registered_episode_limit() -> int:
+    """The TimeLimit of the ``CfOvertake-v0`` registration (steps)."""
+    import gymnasium as gym
+
+    import cf_overtake  # noqa: F401  (registers the env)
+
+    limit = gym.spec(ENV_ID).max_episode_steps
+    if limit is None:  # pragma: no cover - the registration sets one
+        raise RuntimeError(f"{ENV_ID} is registered without max_episode_steps")
+    return int(limit)
+
+
+class EvaluationInterrupted(KeyboardInterrupt):
+    """Ctrl-C during an evaluation; the finished episodes are in ``json_path`` (if any)."""
+
+    def __init__(self, episodes_done: int, json_path: Path | None) -> None:
+        super().__init__(episodes_done, json_path)
+        self.episodes_done, self.json_path = episodes_done, json_path
 
 
 @dataclass
@@ -42,7 +85,7 @@ class EvalConfig:
     :param workers: processes (default: the machine's cores, at most the episodes).
     :param env_options: env keyword arguments (delay, randomisation, control, ...).
     :param policy_options: e.g. ``{"obstacle_prediction": "privileged"}``.
-    :param max_steps: episode length cap (the registration's TimeLimit: 500).
+    :param max_steps: episode length cap (steps); None: the registration's TimeLimit.
     """
 
     policy: str = "mpc"
@@ -52,16 +95,37 @@ class EvalConfig:
     workers: int | None = None
     env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
     policy_options: dict[str, Any] = field(default_factory=dict)
-    max_steps: int = 500
+    max_steps: int | None = None
+
+    def check(self) -> None:
+        """Raise ``ValueError`` naming the first bad field (cheap: nothing is built)."""
+        for name, low in (("episodes", 1), ("seed", 0), ("workers", 1), ("max_steps", 1)):
+            value = getattr(self, name)
+            if value is None and name in ("workers", "max_steps"):
+                continue
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not isinstance(self.env_options, dict) or "scenario" in self.env_options:
+            raise ValueError("env_options must be a dict of env arguments (scenario apart)")
+        if not isinstance(self.policy_options, dict):
+            raise ValueError(f"policy_options must be a dict, got {self.policy_options!r}")
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of the env."""
         return {"scenario": self.scenario, **self.env_options}
 
+    def episode_limit(self) -> int:
+        """Steps per episode at most: ``max_steps``, or the registration's TimeLimit."""
+        return self.max_steps if self.max_steps is not None else registered_episode_limit()
+
 
 @dataclass
 class EpisodeResult:
-    """Outcome of one episode (trajectories only when recorded)."""
+    """Outcome of one episode (trajectories only when recorded).
+
+    :param interventions: steps on which a safety filter applied its expert's action
+        (None: the policy is not a filter).
+    """
 
     seed: int
     success: bool
@@ -74,6 +138,24 @@ class EpisodeResult:
     compute_ms: list[float]
     statuses: dict[str, int]
     trajectory: dict[str, np.ndarray] | None = None
+    scenario: str = ""
+    interventions: int | None = None
+
+    def summary(self) -> dict[str, Any]:
+        """The episode's figures for the JSON (no trajectories, no per-step times)."""
+        rate = None if self.interventions is None else self.interventions / max(self.steps, 1)
+        return {
+            "seed": self.seed,
+            "scenario": self.scenario,
+            "success": self.success,
+            "collision": self.collision,
+            "crashed": self.crashed,
+            "steps": self.steps,
+            "time_to_target_s": self.time_to_target_s,
+            "min_separation_m": self.min_separation_m,
+            "interventions": self.interventions,
+            "intervention_rate": rate,
+        }
 
 
 def _make_env(config: EvalConfig, render: bool = False) -> Any:
@@ -82,28 +164,33 @@ def _make_env(config: EvalConfig, render: bool = False) -> Any:
     import cf_overtake  # noqa: F401  (registers the env)
 
     kwargs = config.env_kwargs()
-    if render:
-        kwargs["render_mode"] = "rgb_array"
-    return gym.make("CfOvertake-v0", max_episode_steps=config.max_steps, **kwargs)
+    if render:  # the video: plan, trail and text drawn (cf_overtake.envs.decorations)
+        kwargs.update(render_mode="rgb_array", decorations=kwargs.get("decorations", True))
+    return gym.make(ENV_ID, max_episode_steps=config.episode_limit(), **kwargs)
 
 
-def _make_policy(config: EvalConfig) -> Any:
+def _make_policy(config: EvalConfig, env: Any = None) -> Any:
     from cf_overtake.policies import load_policy
 
-    return load_policy(config.policy, config.env_kwargs(), **config.policy_options)
+    return load_policy(config.policy, env if env is not None else config.env_kwargs(),
+                       **config.policy_options)  # fmt: skip
 
 
 def run_episode(
-    env: Any, policy: Any, seed: int, *, record: bool = False, frames: list | None = None
+    env: Any, policy: Any, seed: int, *, record: bool = False, frames: Any = None
 ) -> EpisodeResult:
-    """Fly one episode; with ``record`` keep the trajectory, with ``frames`` the video."""
+    """Fly one episode; with ``record`` keep the trajectory, with ``frames`` (a list, or
+    anything with ``append``) the rendered frames."""
+    from cf_overtake.policies.base import Filtering, ScenarioAware
+
     obs, info = env.reset(seed=seed)
     policy.reset()
-    if hasattr(policy, "set_scenario"):
+    if isinstance(policy, ScenarioAware):
         policy.set_scenario(env.unwrapped.scenario)
+    filtering = isinstance(policy, Filtering)
     hover = env.unwrapped.params.hover_rpm
     dt = env.unwrapped.control_dt_s
-    compute, statuses, effort = [], {}, 0.0
+    compute, statuses, effort, interventions = [], {}, 0.0, 0
     min_sep = float(info["separation_m"])
     traj: dict[str, list] = {"time_s": [0.0], "states": [info["ego_state"]],
                              "obstacle_m": [info["obstacle_pos"]], "controls_rpm": []}  # fmt: skip
@@ -115,6 +202,7 @@ def run_episode(
         diag = policy.diagnostics
         compute.append(float(diag.compute_ms))
         statuses[diag.status] = statuses.get(diag.status, 0) + 1
+        interventions += diag.status.startswith("filtered")
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         rpm = np.asarray(info["rotor_rpm"], dtype=float)
@@ -144,6 +232,8 @@ def run_episode(
         compute_ms=compute,
         statuses=statuses,
         trajectory={k: np.asarray(v) for k, v in traj.items()} if record else None,
+        scenario=str(env.unwrapped.scenario.name),
+        interventions=interventions if filtering else None,
     )
 
 
@@ -152,6 +242,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(config: EvalConfig) -> None:
+    # Ctrl-C reaches the whole process group: the parent handles it (and terminates the
+    # workers); a worker would only print a traceback from inside the solver.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import torch
@@ -160,39 +253,54 @@ def _worker_init(config: EvalConfig) -> None:
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
     _WORKER["env"] = _make_env(config)
-    _WORKER["policy"] = _make_policy(config)
+    _WORKER["policy"] = _make_policy(config, _WORKER["env"])
 
 
 def _worker_episode(seed: int) -> EpisodeResult:
     return run_episode(_WORKER["env"], _WORKER["policy"], seed)
 
 
-def _run_parallel(config: EvalConfig, seeds: list[int], progress: bool) -> list[EpisodeResult]:
+def _episodes(config: EvalConfig, seeds: list[int]) -> Iterator[EpisodeResult]:
+    """The episodes' results as they finish (in parallel: in the order they finish)."""
     workers = config.workers or min(os.cpu_count() or 1, len(seeds))
-    bar = tqdm(total=len(seeds), desc=f"{config.policy} on {config.scenario}", unit="ep",
-               disable=not progress)  # fmt: skip
-    results: list[EpisodeResult] = []
     if workers <= 1:
-        env, policy = _make_env(config), _make_policy(config)
-        for s in seeds:
-            results.append(run_episode(env, policy, s))
-            bar.update()
-        env.close()
-    else:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(config,)) as pool:  # fmt: skip
-            futures = [pool.submit(_worker_episode, s) for s in seeds]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                bar.update()
-    bar.close()
-    return sorted(results, key=lambda r: r.seed)
+        env = _make_env(config)
+        policy = _make_policy(config, env)
+        try:
+            for s in seeds:
+                yield run_episode(env, policy, s)
+        finally:
+            env.close()
+        return
+    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(config,))
+    try:
+        yield from pool.imap_unordered(_worker_episode, seeds)
+        pool.close()
+    finally:
+        pool.terminate()  # Ctrl-C or an error: no worker is left running
+        pool.join()
 
 
 # ---------------------------------------------------------------- metrics
+def _rate(flags: list[bool]) -> float | None:
+    return float(np.mean(flags)) if flags else None
+
+
+def _intervention_rate(results: list[EpisodeResult]) -> float | None:
+    filtered = [r for r in results if r.interventions is not None]
+    if not filtered:
+        return None
+    return sum(r.interventions or 0 for r in filtered) / max(sum(r.steps for r in filtered), 1)
+
+
 def aggregate(results: list[EpisodeResult], budget_ms: float) -> dict[str, Any]:
-    """The evaluation's figures from its episodes."""
+    """The evaluation's figures from its episodes (None where there is nothing to measure).
+
+    With a safety filter, ``intervention_rate`` is the fraction of all steps on which the
+    filter applied the expert's action (also per scenario, in ``by_scenario``), and
+    ``expert_flew_most_steps`` says whether that exceeds :data:`EXPERT_FLIES_MOST`: then
+    the success rate is the expert's, not the student's.
+    """
     compute = np.concatenate([r.compute_ms for r in results]) if results else np.zeros(0)
     seps = np.array([r.min_separation_m for r in results])
     ttt = np.array([r.time_to_target_s for r in results])
@@ -201,34 +309,81 @@ def aggregate(results: list[EpisodeResult], budget_ms: float) -> dict[str, Any]:
         for k, v in r.statuses.items():
             statuses[k] = statuses.get(k, 0) + v
     n = len(results)
-    return {
+
+    def stat(values: np.ndarray, f: Any) -> float | None:
+        finite = values[np.isfinite(values)] if values.size else values
+        return float(f(finite)) if finite.size else None
+
+    by_scenario: dict[str, dict[str, Any]] = {}
+    for name in sorted({r.scenario for r in results}):
+        group = [r for r in results if r.scenario == name]
+        by_scenario[name] = {
+            "episodes": len(group),
+            "success_rate": _rate([r.success for r in group]),
+            "collision_rate": _rate([r.collision for r in group]),
+            "intervention_rate": _intervention_rate(group),
+        }
+    intervention_rate = _intervention_rate(results)
+    metrics = {
         "episodes": n,
-        "success_rate": float(np.mean([r.success for r in results])) if n else 0.0,
-        "collision_rate": float(np.mean([r.collision for r in results])) if n else 0.0,
-        "crash_rate": float(np.mean([r.crashed for r in results])) if n else 0.0,
+        "success_rate": _rate([r.success for r in results]),
+        "collision_rate": _rate([r.collision for r in results]),
+        "crash_rate": _rate([r.crashed for r in results]),
+        "intervention_rate": intervention_rate,
+        "expert_flew_most_steps": (
+            None if intervention_rate is None else intervention_rate > EXPERT_FLIES_MOST
+        ),
+        "by_scenario": by_scenario,
         "min_separation_m": {
-            "min": float(seps.min()) if n else float("nan"),
-            "p5": float(np.percentile(seps, 5)) if n else float("nan"),
-            "median": float(np.median(seps)) if n else float("nan"),
+            "min": stat(seps, np.min),
+            "p5": stat(seps, lambda v: np.percentile(v, 5)),
+            "median": stat(seps, np.median),
         },
-        "time_to_target_s": {
-            "median": float(np.nanmedian(ttt)) if np.any(np.isfinite(ttt)) else float("nan"),
-            "max": float(np.nanmax(ttt)) if np.any(np.isfinite(ttt)) else float("nan"),
-        },
-        "control_effort_krpm2_per_step": float(np.mean([r.control_effort_krpm2 for r in results])),
+        "time_to_target_s": {"median": stat(ttt, np.median), "max": stat(ttt, np.max)},
+        "control_effort_krpm2_per_step": (
+            float(np.mean([r.control_effort_krpm2 for r in results])) if n else None
+        ),
         "compute_ms": {
-            "median": float(np.median(compute)),
-            "p95": float(np.percentile(compute, 95)),
-            "p99": float(np.percentile(compute, 99)),
-            "max": float(compute.max()),
+            "median": stat(compute, np.median),
+            "p95": stat(compute, lambda v: np.percentile(v, 95)),
+            "p99": stat(compute, lambda v: np.percentile(v, 99)),
+            "max": stat(compute, np.max),
             "budget_ms": budget_ms,
-            "over_budget_fraction": float(np.mean(compute > budget_ms)),
+            "over_budget_fraction": float(np.mean(compute > budget_ms)) if compute.size else None,
         },
         "statuses": statuses,
-        "failed_seeds": [r.seed for r in results if not r.success],
+        "failed_seeds": sorted(r.seed for r in results if not r.success),
     }
+    if metrics["expert_flew_most_steps"]:
+        metrics["note"] = (
+            f"the safety filter applied the expert's action on {100 * intervention_rate:.0f} % "
+            "of the steps: the expert flew most of these episodes, not the student"
+        )
+    return metrics
 
 
+# ---------------------------------------------------------------- output paths
+def check_output_paths(
+    json_path: str | Path | None = None,
+    plots_dir: str | Path | None = None,
+    video_path: str | Path | None = None,
+) -> None:
+    """Refuse output paths that could not be written, before anything runs.
+
+    :raises ValueError: a folder given as a file, a file given as a folder, a place
+        that cannot be written, or a video that is not ``.mp4``.
+    """
+    from cf_overtake.cli import check_output_file, check_output_folder
+
+    if json_path is not None:
+        check_output_file(json_path, "--json")
+    if video_path is not None:
+        check_output_file(video_path, "--video", suffix=".mp4")
+    if plots_dir is not None:
+        check_output_folder(plots_dir, f"--plots {plots_dir}")
+
+
+# ---------------------------------------------------------------- evaluation
 def evaluate(
     config: EvalConfig,
     *,
@@ -237,36 +392,84 @@ def evaluate(
     video_path: str | Path | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run the evaluation; write JSON, figures and a video if asked; return the metrics."""
-    if config.episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {config.episodes}")
+    """Run the evaluation; write JSON, figures and a video if asked; return the metrics.
+
+    :raises ValueError: a bad configuration, policy or output path (before any episode).
+    :raises EvaluationInterrupted: on Ctrl-C, after the finished episodes were written.
+    """
+    config.check()
+    check_output_paths(json_path, plots_dir, video_path)
+    json_path = Path(json_path) if json_path is not None else None
     t0 = time.perf_counter()
-    _make_policy(config)  # fail early on a bad policy; builds the solver cache once
+    env = _make_env(config)  # bad env options fail here, before any episode
+    _make_policy(config, env)  # ... and a bad policy; builds the solver cache once
+    env.close()
     seeds = [config.seed + i for i in range(config.episodes)]
-    results = _run_parallel(config, seeds, progress)
     budget_ms = 1e3 * float(config.env_options.get("control_dt_s", 0.02))
-    metrics = aggregate(results, budget_ms)
-    metrics["config"] = json.loads(json.dumps(asdict(config), default=to_jsonable))
-    metrics["wall_time_s"] = time.perf_counter() - t0
+    header = {"config": _plain(asdict(config)), "episodes_planned": config.episodes}
+
+    def report(results: list[EpisodeResult], **state: Any) -> dict[str, Any]:
+        ordered = sorted(results, key=lambda r: r.seed)
+        return {
+            **state,
+            **aggregate(ordered, budget_ms),
+            **header,
+            "wall_time_s": time.perf_counter() - t0,
+            "per_episode": [r.summary() for r in ordered],
+        }
+
+    def save(metrics: dict[str, Any]) -> None:
+        if json_path is not None:
+            write_json(json_path, metrics)
+
+    results: list[EpisodeResult] = []
+    save(report(results, complete=False))
+    bar = tqdm(total=len(seeds), desc=f"{config.policy} on {config.scenario}", unit="ep",
+               disable=not progress)  # fmt: skip
+    try:
+        for result in _episodes(config, seeds):
+            results.append(result)
+            save(report(results, complete=False))
+            bar.update()
+    except KeyboardInterrupt:
+        bar.close()
+        save(report(results, complete=False, interrupted=True))
+        raise EvaluationInterrupted(len(results), json_path) from None
+    bar.close()
+    metrics = report(results, complete=True)
     if plots_dir is not None or video_path is not None:
         metrics["representative_seed"] = seeds[0]
         _representative(config, seeds[0], plots_dir, video_path)
-    if json_path is not None:
-        write_json(json_path, metrics)
+    save(metrics)
     return metrics
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON values; objects (e.g. ``CrazyflieParams``) as their repr."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return to_jsonable(value)
 
 
 def _representative(
     config: EvalConfig, seed: int, plots_dir: str | Path | None, video_path: str | Path | None
 ) -> EpisodeResult:
     """Re-fly one episode with recording: figures like the report's Fig. 3-6, and an mp4."""
-    from cf_overtake.envs.rendering import write_episode_video
     from cf_overtake.plots import save_flight_figures
+    from cf_overtake.video import film_episode
 
     env = _make_env(config, render=video_path is not None)
-    policy = _make_policy(config)
-    frames: list | None = [] if video_path is not None else None
-    result = run_episode(env, policy, seed, record=True, frames=frames)
+    policy = _make_policy(config, env)
+    if video_path is not None:
+        result = film_episode(env, policy, seed, video_path, label=Path(str(config.policy)).stem)
+    else:
+        result = run_episode(env, policy, seed, record=True)
     unwrapped = env.unwrapped
     if plots_dir is not None and result.trajectory is not None:
         t = result.trajectory
@@ -277,7 +480,5 @@ def _representative(
             t["obstacle_m"], unwrapped.params.safety_radius_m, unwrapped.params,
             title=f"{config.policy} on {config.scenario} (MuJoCo, seed {seed})",
         )  # fmt: skip
-    if video_path is not None and frames:
-        write_episode_video(frames, video_path, fps=round(1.0 / unwrapped.control_dt_s))
     env.close()
     return result

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cf_overtake.evaluate import EvalConfig, evaluate
@@ -50,3 +51,182 @@ def test_bad_policy_name_exits_with_a_message(
 def test_zero_episodes_is_rejected() -> None:
     with pytest.raises(ValueError, match="episodes"):
         evaluate(EvalConfig(episodes=0), progress=False)
+
+
+# ---------------------------------------------------------------- fast doubles
+class _Hover:
+    """Hovers; ``status`` is "filtered" on the steps where ``filtered(k)`` holds."""
+
+    def __init__(self, filtered=None) -> None:  # noqa: ANN001
+        from cf_overtake.envs.actions import rpm_to_action
+        from cf_overtake.params import DEFAULT_PARAMS
+        from cf_overtake.policies import PolicyDiagnostics
+
+        self._action = rpm_to_action(np.full(4, DEFAULT_PARAMS.hover_rpm), DEFAULT_PARAMS)
+        self._filtered = filtered
+        self._k = 0
+        self.interventions = 0
+        self._diag = PolicyDiagnostics(compute_ms=0.01)
+        if filtered is None:
+            del self.interventions  # not a filter
+
+    def reset(self) -> None:
+        self._k = 0
+
+    def act(self, obs):  # noqa: ANN001, ANN201
+        from cf_overtake.policies import PolicyDiagnostics
+
+        status = "filtered" if self._filtered and self._filtered(self._k) else "ok"
+        self._k += 1
+        self._diag = PolicyDiagnostics(compute_ms=0.01, status=status)
+        return self._action.astype(np.float32)
+
+    @property
+    def diagnostics(self):  # noqa: ANN201
+        return self._diag
+
+
+def _strict(text: str) -> dict:
+    """Parse as a strict parser would (NaN / Infinity are not JSON)."""
+
+    def refuse(constant: str) -> None:
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.fixture
+def fast(monkeypatch: pytest.MonkeyPatch):  # noqa: ANN201
+    """evaluate() with a hovering policy (the policy argument is still validated)."""
+    import cf_overtake.evaluate as ev
+
+    made: dict = {"policy": _Hover()}
+    monkeypatch.setattr(ev, "_make_policy", lambda config, env=None: made["policy"])
+    return made
+
+
+def test_bad_output_paths_are_refused_before_any_episode(
+    tmp_path: Path, load_script, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    import cf_overtake.evaluate as ev
+
+    def no_episode(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        raise AssertionError("an episode ran before the output paths were checked")
+
+    monkeypatch.setattr(ev, "run_episode", no_episode)
+    (tmp_path / "file").write_text("x")
+    cases = {
+        ("--json", "/proc/x.json"): "cannot write",
+        ("--json", str(tmp_path)): "is a folder",
+        ("--video", "/proc/v.mp4"): "cannot write",
+        ("--video", str(tmp_path / "v.gif")): ".mp4",
+        ("--plots", str(tmp_path / "file")): "not a folder",
+        ("--json", str(tmp_path / "file" / "x.json")): "not a folder",
+    }
+    for argv, message in cases.items():
+        assert load_script("evaluate").main([*argv, "--episodes", "1", "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--policy", "mpc", "--filter"], "student"),
+        (["--mass-rand", "-0.5"], "--mass-rand"),
+        (["--workers", "0"], "--workers"),
+        (["--episodes", "0"], "--episodes"),
+        (["--policy", "missing.zip"], "not found"),
+        (["--scenario", "nope"], "seed"),
+    ],
+)
+def test_bad_arguments_are_one_line_and_exit_2(
+    argv: list[str], message: str, load_script, capsys, tmp_path: Path
+) -> None:
+    with pytest.raises(SystemExit) as exited:
+        code = load_script("evaluate").main([*argv, "--quiet", "--json", str(tmp_path / "m.json")])
+        raise SystemExit(code)
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "m.json").exists() or "complete" in (tmp_path / "m.json").read_text()
+
+
+def test_results_are_written_per_episode_and_kept_on_ctrl_c(
+    tmp_path: Path, fast: dict, monkeypatch: pytest.MonkeyPatch, load_script, capsys
+) -> None:
+    import cf_overtake.evaluate as ev
+
+    out = tmp_path / "m.json"
+    seen: list[dict] = []
+    real = ev.run_episode
+
+    def episode(env, policy, seed, **kwargs):  # noqa: ANN001, ANN003, ANN202
+        if out.exists():
+            seen.append(_strict(out.read_text()))
+        if seed == 1002:
+            raise KeyboardInterrupt
+        return real(env, policy, seed, **kwargs)
+
+    monkeypatch.setattr(ev, "run_episode", episode)
+    argv = ["--episodes", "4", "--seed", "1000", "--workers", "1", "--json", str(out), "--quiet"]
+    assert load_script("evaluate").main(argv) == 130
+    err = capsys.readouterr().err
+    assert "2 finished episode(s)" in err and "Traceback" not in err
+    assert [s["episodes"] for s in seen] == [0, 1, 2]  # written after each episode
+    partial = _strict(out.read_text())
+    assert partial["complete"] is False and partial["interrupted"] is True
+    assert [e["seed"] for e in partial["per_episode"]] == [1000, 1001]
+    assert partial["episodes_planned"] == 4
+
+
+def test_metrics_are_standard_json_with_null_for_missing_values(tmp_path: Path, fast: dict) -> None:
+    out = tmp_path / "m.json"
+    config = EvalConfig(episodes=2, workers=1, max_steps=5)  # too short to succeed
+    evaluate(config, json_path=out, progress=False)
+    metrics = _strict(out.read_text())
+    assert metrics["complete"] is True and metrics["success_rate"] == 0.0
+    assert metrics["time_to_target_s"] == {"median": None, "max": None}
+    assert metrics["per_episode"][0]["time_to_target_s"] is None
+    assert metrics["intervention_rate"] is None  # not a filter
+
+
+def test_intervention_rate_per_scenario_and_an_expert_that_flies_most_steps(
+    tmp_path: Path, fast: dict
+) -> None:
+    config = EvalConfig(episodes=2, workers=1, max_steps=10)
+    fast["policy"] = _Hover(filtered=lambda k: k % 5 == 0)  # 2 of 10 steps
+    metrics = evaluate(config, json_path=tmp_path / "a.json", progress=False)
+    assert metrics["intervention_rate"] == pytest.approx(0.2)
+    assert metrics["by_scenario"]["seed"]["intervention_rate"] == pytest.approx(0.2)
+    assert metrics["expert_flew_most_steps"] is False and "note" not in metrics
+    assert metrics["per_episode"][0]["interventions"] == 2
+
+    fast["policy"] = _Hover(filtered=lambda k: k % 5 != 0)  # 8 of 10 steps
+    metrics = evaluate(config, json_path=tmp_path / "b.json", progress=False)
+    assert metrics["intervention_rate"] == pytest.approx(0.8)
+    assert metrics["expert_flew_most_steps"] is True
+    assert "expert flew most" in metrics["note"]
+    assert _strict((tmp_path / "b.json").read_text())["expert_flew_most_steps"] is True
+
+
+def test_episode_limit_and_cli_defaults_come_from_their_single_source(load_script) -> None:
+    import gymnasium as gym
+
+    from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS
+
+    assert EvalConfig().episode_limit() == gym.spec("CfOvertake-v0").max_episode_steps
+    assert EvalConfig(max_steps=7).episode_limit() == 7
+    args = load_script("evaluate").build_parser().parse_args([])
+    config = EvalConfig()
+    assert (args.policy, args.scenario, args.episodes, args.seed, args.workers) == (
+        config.policy,
+        config.scenario,
+        config.episodes,
+        config.seed,
+        config.workers,
+    )
+    assert args.action_delay == DEFAULT_ENV_OPTIONS["action_delay_steps"]
+    assert args.jitter == DEFAULT_ENV_OPTIONS["start_jitter_m"]
+    assert args.mass_rand == DEFAULT_ENV_OPTIONS["randomize"]["mass"]
+    assert (args.observation_delay, args.motor_lag, args.inertia_rand) == (0, 0.0, 0.0)
