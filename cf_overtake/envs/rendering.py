@@ -202,6 +202,11 @@ class SceneView:
         self._window: Any = None
         self._keepout_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, KEEPOUT_GEOM)
 
+    @property
+    def window_open(self) -> bool:
+        """Whether a ``human`` window is open."""
+        return self._window is not None and self._window.window is not None
+
     def show_plan(
         self,
         plan_m: np.ndarray | None,
