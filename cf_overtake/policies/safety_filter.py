@@ -33,8 +33,9 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from enum import StrEnum
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -61,6 +62,14 @@ class FilterRollout(StrEnum):
     """Roll the student's network on the predicted states (what it will really do)."""
     HOLD = "hold"
     """Hold the candidate action over the horizon (cheaper, cruder)."""
+
+
+@runtime_checkable
+class HasNetwork(Protocol):
+    """A student whose network can be rolled out on predicted observations."""
+
+    network: Callable[[np.ndarray], np.ndarray]
+    """Observation (26,) -> normalised action (4,)."""
 
 
 def record_applied_action(expert: Any, action: np.ndarray) -> None:
@@ -137,7 +146,7 @@ class SafetyFilter:
         self.separation_margin_m = float(separation_margin_m)
         self.bound_margin_m = float(bound_margin_m)
         self.rollout = FilterRollout(rollout)
-        self._network = getattr(student, "network", None)  # only the student's rollout
+        self._network = student.network if isinstance(student, HasNetwork) else None
         if self.rollout is FilterRollout.STUDENT and self._network is None:
             raise ValueError("rollout='student' needs a student with a `network`; use 'hold'")
         params = self.env.params

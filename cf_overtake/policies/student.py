@@ -408,8 +408,10 @@ def load_student_policy(
     )  # fmt: skip
     if not filtered:
         return student
-    from cf_overtake.policies.registry import load_policy
+    from cf_overtake.policies.agents import EXPERT_SETTINGS_FILE, agents_dir
+    from cf_overtake.policies.mpc_policy import load_mpc_policy
     from cf_overtake.policies.safety_filter import SafetyFilter
 
-    expert = load_policy("mpc", {**cfg, "control": control.value}, **expert_options)
+    expert_env = {**cfg, "control": control.value}
+    expert = load_mpc_policy(agents_dir() / EXPERT_SETTINGS_FILE, expert_env, **expert_options)
     return SafetyFilter(student, expert, **dict(overrides.get("filter_options") or {}))
