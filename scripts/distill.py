@@ -1,17 +1,19 @@
 #!/usr/bin/env python
 """Distil the MPC expert into a small neural policy by DAgger; ship it with --install.
 
-    python scripts/distill.py                       # the default run (<= 20 min on 2 cores)
+    python scripts/distill.py                       # rotor-speed student (<= 30 min, 2 cores)
+    python scripts/distill.py --control attitude    # the send_setpoint (attitude) student
     python scripts/distill.py --install             # ... and copy it into agents/
-    python scripts/distill.py --quick               # a few seconds (tests)
+    python scripts/distill.py --quick               # ~20 s (tests)
+    python scripts/distill.py --large --workers 16  # more data, bigger net (more cores)
     python scripts/distill.py --resume runs/distill-X --iterations 12   # extend a run
     python scripts/distill.py --install-from runs/distill-X             # ship a finished run
     python scripts/distill.py --finetune-steps 50000  # PPO from the distilled student
 
 Every field of cf_overtake.distill.DistillConfig is a flag (--episodes-per-iteration,
 --net-arch 128 128, --env-options '{"action_delay_steps": 1}', ...). The run folder
-(default runs/distill-<time>) gets the dataset, the latest student, student.zip and
-student_card.json.
+(default runs/distill-<time>) gets manifest.json, data/ and students/ per iteration, and
+at the end student.zip + student_card.json (student_attitude.* for --control attitude).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import MISSING, fields, replace
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # FACTS.md §4
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # docs/software.md §2
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,10 +50,30 @@ def _field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def _boolean(text: str) -> bool:
+    value = text.strip().lower()
+    if value in ("1", "true", "yes", "on"):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not JSON ({e.msg}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
+    return value
+
+
 def _optional(kind: type) -> typing.Callable[[str], object]:
     def parse(text: str) -> object:
         return None if text.lower() == "none" else kind(text)
 
+    parse.__name__ = kind.__name__
     return parse
 
 
@@ -62,7 +84,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--run-dir", type=Path, help="run folder (default runs/distill-<time>)")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue / extend this run")
-    p.add_argument("--quick", action="store_true", help="a few seconds: 2 tiny iterations")
+    p.add_argument("--quick", action="store_true", help="~20 s: 2 tiny iterations (tests)")
+    p.add_argument(
+        "--large",
+        action="store_true",
+        help="more episodes and a bigger network, for machines with more cores",
+    )
+    p.add_argument(
+        "--control",
+        choices=("rotor_speeds", "attitude"),
+        help="the student's control mode (sets env_options['control'])",
+    )
     p.add_argument("--install", action="store_true", help="copy the result into agents/")
     p.add_argument("--install-from", type=Path, metavar="RUN_DIR",
                    help="only copy this finished run into agents/")  # fmt: skip
@@ -82,50 +114,112 @@ def build_parser() -> argparse.ArgumentParser:
         elif typing.get_origin(hint) is tuple:
             kw.update(nargs="+", type=typing.get_args(hint)[0])
         elif typing.get_origin(hint) is dict:
-            kw.update(type=json.loads, metavar="JSON")
+            kw.update(type=_json_object, metavar="JSON")
+        elif hint is bool:
+            kw.update(type=_boolean, metavar="true|false")
         else:
             kw.update(type=hint)
         group.add_argument(flag, dest=f.name, **kw)
     return p
 
 
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def _config(args: argparse.Namespace) -> tuple[object, Path, bool]:
+    """The run's configuration, folder and whether it resumes; ``ValueError`` if bad."""
+    from cf_overtake.distill import (
+        DistillConfig,
+        Manifest,
+        check_resume,
+        large_config,
+        quick_config,
+    )
+
+    given = vars(args)
+    overrides = {f.name: given[f.name] for f in fields(DistillConfig) if f.name in given}
+    if args.control is not None:
+        base_env = overrides.get("env_options")
+        if base_env is None:
+            base_env = (quick_config() if args.quick else DistillConfig()).env_options
+        overrides["env_options"] = {**base_env, "control": args.control}
+    if args.quick and args.large:
+        raise ValueError("--quick and --large exclude each other")
+    if args.resume is not None:
+        if args.run_dir is not None or args.quick or args.large:
+            raise ValueError(
+                "--resume continues a run as it was made: drop --run-dir/--quick/--large"
+            )
+        saved = Manifest.load(args.resume).config
+        config = replace(saved, **overrides)
+        check_resume(args.resume, config)
+        return config, args.resume, True
+    preset = quick_config if args.quick else large_config if args.large else DistillConfig
+    config = preset(**overrides)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    kind = "quick-" if args.quick else "large-" if args.large else ""
+    run_dir = args.run_dir or REPO / "runs" / f"distill-{kind}{stamp}"
+    if (run_dir / "manifest.json").exists():
+        raise FileExistsError(f"{run_dir} holds a run already: resume it (--resume {run_dir})")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"--run-dir {run_dir} is a file, not a folder")
+    _check_writable(run_dir)
+    return config, run_dir, False
+
+
+def _check_writable(folder: Path) -> None:
+    """The run folder can be created and written (checked before any work is done; an
+    empty folder is a valid place to start a run)."""
+    probe = folder / ".write-test"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ValueError(f"cannot write the run folder {folder}: {e.strerror or e}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Parse, run (or resume) the distillation, print the card's figures; exit code."""
+    """Parse and check everything, run (or resume) the distillation, print the card's
+    figures; exit code (2: bad arguments, 130: interrupted)."""
     args = build_parser().parse_args(argv)
-    from cf_overtake.distill import DistillConfig, distill, install, quick_config
+    from cf_overtake.distill import distill, install
 
     if args.install_from is not None:
         try:
             paths = install(args.install_from)
         except FileNotFoundError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+            return _fail(str(e))
         print("installed " + ", ".join(str(p) for p in paths))
         return 0
-    given = vars(args)
-    overrides = {f.name: given[f.name] for f in fields(DistillConfig) if f.name in given}
-    if args.resume is not None:
-        saved = json.loads((args.resume / "config.json").read_text())
-        config = replace(DistillConfig.from_json(saved), **overrides)
-        run_dir = args.resume
-    else:
-        config = quick_config(**overrides) if args.quick else DistillConfig(**overrides)
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        run_dir = args.run_dir or REPO / "runs" / f"distill-{'quick-' if args.quick else ''}{stamp}"
     try:
-        card = distill(config, run_dir, resume=args.resume is not None, progress=not args.quiet)
+        config, run_dir, resume = _config(args)
+    except (ValueError, TypeError, FileNotFoundError, FileExistsError) as e:
+        return _fail(str(e))
+    try:
+        card = distill(config, run_dir, resume=resume, progress=not args.quiet)
     except (ValueError, FileNotFoundError, FileExistsError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return _fail(str(e))
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished iterations are saved in {run_dir}; continue with "
+              f"`python scripts/distill.py --resume {run_dir}`", file=sys.stderr)  # fmt: skip
+        return 130
+    evaluation = card["evaluation"]
     summary = {
         "run_dir": str(run_dir),
+        "control": card["student"]["control"],
         "dataset_samples": card["dataset"]["samples"],
-        "holdout_action_mse": card["training"]["holdout_action_mse"],
-        "untrained_holdout_action_mse": card["training"]["untrained_holdout_action_mse"],
+        "label_failures": card["dataset"]["label_failures"],
+        "holdout_action_mse": card["training"].get("holdout_action_mse"),
+        "untrained_holdout_action_mse": card["training"].get("untrained_holdout_action_mse"),
         "evaluation": {who: {s: m["success_rate"] for s, m in by.items()}
-                       for who, by in card["evaluation"].items() if isinstance(by, dict)
-                       and who in ("student", "expert", "student_filtered")},
-        "success_gap_pp": card["evaluation"].get("success_gap_pp"),
+                       for who, by in evaluation.items()
+                       if who in ("student", "expert", "student_filtered")},
+        "intervention_rate": {s: m.get("intervention_rate") for s, m in
+                              evaluation.get("student_filtered", {}).items()},
+        "success_gap_pp": evaluation.get("success_gap_pp"),
         "student_us": card.get("inference", {}).get("student_us"),
         "wall_time_s": card["wall_time_s"],
     }  # fmt: skip

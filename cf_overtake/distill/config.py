@@ -1,0 +1,264 @@
+"""The configuration of a distillation run: one dataclass, every field a CLI flag."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from cf_overtake.envs.actions import ControlMode
+from cf_overtake.envs.scenarios import SCENARIO_NAMES
+
+__all__ = [
+    "DistillConfig",
+    "DATA_FIELDS",
+    "DEFAULT_ENV_OPTIONS",
+    "beta_schedule",
+    "quick_config",
+    "large_config",
+]
+
+DEFAULT_ENV_OPTIONS: dict[str, Any] = {
+    "action_delay_steps": 1,
+    "start_jitter_m": 0.05,
+    "randomize": {"mass": 0.1},
+}
+"""Realism of the rollouts and of the evaluation: one control step of action delay,
+start jitter of +-5 cm per axis (named scenarios), mass +-10 %."""
+
+DEFAULT_SCENARIOS: tuple[str, ...] = (
+    "mixed", "mixed", "mixed", "mixed", "mixed", "mixed", "seed", "overtake", "crossing",
+)  # fmt: skip
+"""Rollout scenarios: two thirds drawn anywhere in the room (``mixed``), one third the
+report's geometries where they are (each also appears turned and moved in ``mixed``)."""
+
+
+@dataclass
+class DistillConfig:
+    """One distillation run (every field is a flag of ``scripts/distill.py``)."""
+
+    iterations: int = 8
+    """DAgger iterations (iteration 0 is behaviour cloning: beta = 1)."""
+    episodes_per_iteration: int = 90
+    """Rollouts per iteration, spread evenly over ``scenarios``."""
+    scenarios: tuple[str, ...] = DEFAULT_SCENARIOS
+    """Env scenarios of the rollouts (episode j uses scenarios[j % len])."""
+    beta0: float = 1.0
+    """Probability of applying the expert's action in iteration 0."""
+    beta_decay: float = 0.5
+    """beta_i = beta0 * beta_decay**i."""
+    env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
+    """Env keyword arguments of the rollouts and the evaluation (``control`` picks the
+    student's control mode: ``rotor_speeds`` or ``attitude``)."""
+    rollout_env_overrides: dict[str, Any] = field(
+        default_factory=lambda: {"terminate_on_success": False}
+    )
+    """Env keyword arguments of the rollouts only (not of the evaluation): by default the
+    drone keeps hovering at the target after the success, so the dataset holds the
+    precise hover that success needs (episodes end at the target after ~0.2 s else)."""
+    max_episode_steps: int = 400
+    """Episode length cap of the rollouts (control steps; 8 s at 50 Hz)."""
+    expert: str = "mpc"
+    """The expert (a name or .toml path for ``load_policy``)."""
+    label_iterations: int = 3
+    """SQP real-time iterations per expert step in the rollouts (converged labels on the
+    student's states; see cf_overtake.policies.iterated_mpc)."""
+    label_safety_margin_m: float | None = 0.05
+    """Teacher: keep-out margin beyond 3d (m); None: the expert's (1 cm). The expert
+    grazes its margin; a student imitating it to ~1 cm would graze 3d itself."""
+    label_slack_l1: float | None = 0.0
+    """Teacher: L1 penalty of the soft velocity / rate bounds; None: the expert's (1e4).
+    The exact L1 penalty makes the expert chatter at the velocity bound (period-2 roll /
+    pitch pulses, ~0.009 mean step change); with the L2 penalty alone ~0.002."""
+    label_velocity_bound_mps: float | None = 0.22
+    """Teacher: body velocity bound of the OCP (m/s); None: params' 0.25. Without the L1
+    penalty the bound is exceeded a little: 0.22 flies at the expert's ~0.25 m/s."""
+    label_rate_weight: float | None = 1.0
+    """Teacher: Q weight of the body rates (rotor-speed model only); None: the report's
+    1e-5. The expert brakes at the target with up to ~0.45 rad/s; with 1.0 ~0.24: a
+    student's small errors in that manoeuvre then stay small (it tumbled otherwise)."""
+    seed_base: int = 1_000_000
+    """Rollout seeds are seed_base + 10000 * iteration + episode (kept off eval_seed's)."""
+    seed: int = 0
+    """Seed of the network's initialisation and of the minibatch order."""
+    workers: int = 2
+    """Rollout / evaluation processes (1: in this process)."""
+    features: str = "canonical"
+    """The student's input: ``canonical`` (the observation in the ego's heading frame,
+    cf_overtake.policies.canonical) or ``observation`` (the raw observation)."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor (and of the critic)."""
+    learning_rate: float = 1e-3
+    """Adam's step size at the start of every iteration's training (cosine to 1/10)."""
+    batch_size: int = 512
+    """Minibatch size (samples)."""
+    epochs_per_iteration: int = 8
+    """Passes over the aggregated dataset after each iteration."""
+    final_epochs: int = 40
+    """Passes after the last iteration."""
+    holdout_every: int = 10
+    """Every n-th episode is held out of training to measure the action error."""
+    log_std_init: float = -3.0
+    """Log std of the policy's Gaussian (only PPO fine-tuning samples from it)."""
+    select_from_last: int = 3
+    """Model selection: the students after the last n iterations are flown on validation
+    seeds and the best is kept (1: the last one, no selection)."""
+    validation_episodes: int = 60
+    """Episodes of each candidate in the model selection, per validation scenario."""
+    validation_scenarios: tuple[str, ...] = ("mixed",)
+    """Scenarios of the model selection."""
+    validation_seed: int = 900_000
+    """First validation seed (off the training seeds and eval_seed's)."""
+    eval_scenarios: tuple[str, ...] = ("mixed", "seed", "overtake", "crossing")
+    """Scenarios of the final evaluation."""
+    eval_episodes: tuple[int, ...] = (200, 50, 50, 50)
+    """Student episodes per evaluation scenario (same order; 0: skip that scenario)."""
+    eval_expert: bool = True
+    """Fly the expert on the same evaluation seeds, for comparison."""
+    eval_filter_episodes: int = 100
+    """Episodes per evaluation scenario of the student with the safety filter (0: skip)."""
+    eval_seed: int = 5000
+    """First evaluation seed (not used in training)."""
+    finetune_steps: int = 0
+    """PPO fine-tuning env steps after distillation (0: none)."""
+    finetune_learning_rate: float = 3e-5
+    """PPO's step size when fine-tuning."""
+    finetune_value_warmup: float = 0.3
+    """Fraction of the fine-tuning steps that train the critic only (actor frozen)."""
+    finetune_log_std: float = -4.5
+    """Log std of PPO's exploration noise when fine-tuning (-4.5: ~0.011, ~120 RPM)."""
+
+    def __post_init__(self) -> None:
+        self.scenarios = tuple(self.scenarios)
+        self.eval_scenarios = tuple(self.eval_scenarios)
+        self.validation_scenarios = tuple(self.validation_scenarios)
+        self.eval_episodes = tuple(int(n) for n in self.eval_episodes)
+        self.net_arch = tuple(int(n) for n in self.net_arch)
+        self.env_options = dict(self.env_options)
+        self.rollout_env_overrides = dict(self.rollout_env_overrides)
+        for name in ("iterations", "episodes_per_iteration", "max_episode_steps", "workers",
+                     "batch_size", "holdout_every", "label_iterations", "select_from_last",
+                     "final_epochs"):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("epochs_per_iteration", "validation_episodes", "eval_filter_episodes",
+                     "finetune_steps"):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"net_arch needs >= 1 hidden layer of >= 1 unit, got {self.net_arch}")
+        for name in ("beta0", "beta_decay", "finetune_value_warmup"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+        for name in ("learning_rate", "finetune_learning_rate"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if self.features not in ("canonical", "observation"):
+            raise ValueError(
+                f"features must be 'canonical' or 'observation', got {self.features!r}"
+            )
+        for label, names in (("scenarios", self.scenarios),
+                             ("validation_scenarios", self.validation_scenarios),
+                             ("eval_scenarios", self.eval_scenarios)):  # fmt: skip
+            if label != "eval_scenarios" and not names:
+                raise ValueError(f"{label} must name at least one env scenario")
+            unknown = [n for n in names if n not in SCENARIO_NAMES]
+            if unknown:
+                raise ValueError(f"unknown {label} {unknown}; choose from {list(SCENARIO_NAMES)}")
+        if (
+            len(self.eval_episodes) != len(self.eval_scenarios)
+            or min(self.eval_episodes, default=0) < 0
+        ):
+            raise ValueError(
+                f"eval_episodes needs one count >= 0 per eval scenario "
+                f"({len(self.eval_scenarios)}), got {list(self.eval_episodes)}"
+            )
+        try:
+            ControlMode(self.env_options.get("control", ControlMode.ROTOR_SPEEDS))
+        except ValueError:
+            raise ValueError(
+                f"env_options['control'] must be one of {[m.value for m in ControlMode]}, "
+                f"got {self.env_options.get('control')!r}"
+            ) from None
+        self._check_seed_ranges()
+
+    def _check_seed_ranges(self) -> None:
+        lo, hi = self.seed_base, self.seed_base + 10_000 * (self.iterations + 1000)
+        n_eval = max((*self.eval_episodes, self.eval_filter_episodes), default=0)
+        ranges = {
+            "eval": (self.eval_seed, self.eval_seed + n_eval),
+            "validation": (self.validation_seed, self.validation_seed + self.validation_episodes),
+            "training": (lo, hi),
+        }
+        for a, b in (("eval", "training"), ("validation", "training"), ("eval", "validation")):
+            (a0, a1), (b0, b1) = ranges[a], ranges[b]
+            if a0 < b1 and b0 < a1:
+                raise ValueError(
+                    f"{a} seeds [{a0}, {a1}) overlap the {b} seeds [{b0}, {b1}): move "
+                    "eval_seed, validation_seed or seed_base"
+                )
+
+    @property
+    def control(self) -> ControlMode:
+        """The control mode of the student (and of the expert that labels it)."""
+        return ControlMode(self.env_options.get("control", ControlMode.ROTOR_SPEEDS))
+
+    def env_kwargs(self, scenario: str) -> dict[str, Any]:
+        """Keyword arguments of an env of this run."""
+        return {"scenario": scenario, **self.env_options}
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-able dict (tuples as lists)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> DistillConfig:
+        """The inverse of :meth:`to_json`; unknown keys raise ``ValueError``."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown DistillConfig field(s) {sorted(unknown)}")
+        return cls(**data)
+
+
+DATA_FIELDS = (
+    "scenarios", "env_options", "rollout_env_overrides", "max_episode_steps", "expert",
+    "label_iterations", "label_safety_margin_m", "label_slack_l1", "label_velocity_bound_mps",
+    "label_rate_weight", "seed_base", "features", "net_arch", "log_std_init",
+)  # fmt: skip
+"""Fields a resumed run must keep (they shaped the dataset or the saved network)."""
+
+
+def beta_schedule(config: DistillConfig, iteration: int) -> float:
+    """Probability of applying the expert's action in ``iteration``."""
+    return float(config.beta0 * config.beta_decay**iteration)
+
+
+def quick_config(**overrides: Any) -> DistillConfig:
+    """A run of ~20 s (tests, ``--quick``): 2 iterations of 6 two-second ``mixed``
+    episodes, a small network, one process. The drone's mass is not randomised: with a
+    handful of episodes the student cannot learn the mass from the previous action."""
+    base = DistillConfig(
+        iterations=2, episodes_per_iteration=6, scenarios=("mixed",),
+        env_options={"action_delay_steps": 1, "start_jitter_m": 0.05},
+        max_episode_steps=100, workers=1, net_arch=(64, 64), epochs_per_iteration=60,
+        final_epochs=100, batch_size=64, holdout_every=3, eval_scenarios=("mixed",),
+        eval_episodes=(2,), eval_expert=False, eval_filter_episodes=0, select_from_last=1,
+        validation_episodes=0,
+    )  # fmt: skip
+    return replace(base, **overrides)
+
+
+def large_config(**overrides: Any) -> DistillConfig:
+    """More data and a bigger network, for machines with more cores (``--large``):
+    3x the episodes per iteration, 12 iterations, (512, 512) hidden units. Set
+    ``workers`` to the machine's cores."""
+    base = DistillConfig(
+        iterations=12, episodes_per_iteration=270, net_arch=(512, 512), final_epochs=60
+    )
+    return replace(base, **overrides)

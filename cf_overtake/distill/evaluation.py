@@ -1,0 +1,140 @@
+"""Flying the students: model selection on validation seeds, evaluation on held-out seeds.
+
+Both go through :func:`cf_overtake.evaluate.evaluate` (the same code as
+``scripts/evaluate.py``), on seeds disjoint from the training seeds and from each other.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cf_overtake.distill.config import DistillConfig
+
+__all__ = [
+    "evaluate_policy_file",
+    "validation_score",
+    "best_entry",
+    "mean_success",
+    "scenario_families",
+    "by_family",
+]
+
+_EVAL_KEYS = (
+    "episodes", "success_rate", "collision_rate", "crash_rate", "min_separation_m",
+    "time_to_target_s", "compute_ms", "statuses", "failed_seeds",
+)  # fmt: skip
+
+
+def _evaluate(
+    policy: str, config: DistillConfig, scenario: str, episodes: int, seed: int,
+    policy_options: dict[str, Any] | None, progress: bool,
+) -> dict[str, Any]:  # fmt: skip
+    from cf_overtake.evaluate import EvalConfig, evaluate
+
+    cfg = EvalConfig(
+        policy=policy, scenario=scenario, episodes=episodes, seed=seed,
+        workers=config.workers, env_options=dict(config.env_options),
+        policy_options=dict(policy_options or {}),
+    )  # fmt: skip
+    return evaluate(cfg, progress=progress)
+
+
+def scenario_families(config: DistillConfig, scenario: str, seeds: list[int]) -> dict[int, str]:
+    """The scenario family each seed draws (``mixed`` draws one per episode): the env's
+    own reset with that seed, without flying."""
+    import gymnasium as gym
+
+    import cf_overtake  # noqa: F401
+
+    env = gym.make("CfOvertake-v0", **config.env_kwargs(scenario))
+    out = {}
+    for seed in seeds:
+        env.reset(seed=seed)
+        out[seed] = env.unwrapped.scenario.name
+    env.close()
+    return out
+
+
+def by_family(metrics: dict[str, Any], families: dict[int, str]) -> dict[str, dict[str, Any]]:
+    """Success per scenario family, from an evaluation's ``failed_seeds``."""
+    failed = set(metrics.get("failed_seeds", []))
+    out: dict[str, dict[str, Any]] = {}
+    for seed, family in sorted(families.items()):
+        entry = out.setdefault(family, {"episodes": 0, "successes": 0})
+        entry["episodes"] += 1
+        entry["successes"] += seed not in failed
+    for entry in out.values():
+        entry["success_rate"] = entry["successes"] / entry["episodes"]
+    return out
+
+
+def evaluate_policy_file(
+    policy: str,
+    config: DistillConfig,
+    episodes: dict[str, int] | None = None,
+    policy_options: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate ``policy`` on every eval scenario, held-out seeds ``eval_seed``...
+
+    :param episodes: episodes per scenario (default: the config's ``eval_episodes``).
+    :returns: per scenario the evaluator's figures (and the intervention rate of a
+        filtered student, and the success per family for ``mixed``).
+    """
+    plan = episodes or dict(zip(config.eval_scenarios, config.eval_episodes, strict=True))
+    out: dict[str, Any] = {}
+    for name, n in plan.items():
+        if n <= 0:
+            continue
+        metrics = _evaluate(policy, config, name, n, config.eval_seed, policy_options, progress)
+        entry = {k: metrics[k] for k in _EVAL_KEYS if k in metrics}
+        for key in ("intervention_rate", "interventions"):
+            if key in metrics:
+                entry[key] = metrics[key]
+        if "intervention_rate" not in entry and "filtered" in metrics.get("statuses", {}):
+            steps = sum(metrics["statuses"].values())
+            entry["intervention_rate"] = metrics["statuses"]["filtered"] / max(steps, 1)
+        if name == "mixed":
+            seeds = [config.eval_seed + i for i in range(n)]
+            entry["by_family"] = by_family(metrics, scenario_families(config, name, seeds))
+        out[name] = entry
+    return out
+
+
+def mean_success(evaluation: dict[str, Any]) -> float:
+    """Mean success rate over an evaluation's scenarios."""
+    return float(np.mean([v["success_rate"] for v in evaluation.values()]))
+
+
+def validation_score(path: Path, config: DistillConfig, progress: bool) -> dict[str, float]:
+    """The student at ``path`` flown alone on the validation seeds of every validation
+    scenario: mean success, collision and crash rates (the model selection's score)."""
+    results = [
+        _evaluate(str(path), config, sc, config.validation_episodes, config.validation_seed,
+                  None, progress)
+        for sc in config.validation_scenarios
+    ]  # fmt: skip
+    return {
+        "success_rate": float(np.mean([r["success_rate"] for r in results])),
+        "collision_rate": float(np.mean([r["collision_rate"] for r in results])),
+        "crash_rate": float(np.mean([r["crash_rate"] for r in results])),
+        "episodes": config.validation_episodes * len(results),
+    }
+
+
+def best_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """The best of some iterations' manifest entries by their validation score (success,
+    then fewer collisions and crashes, then the later iteration); the last one if none
+    was validated."""
+    scored = [e for e in entries if "validation" in e["log"]]
+    if not scored:
+        return entries[-1]
+
+    def key(e: dict[str, Any]) -> tuple[float, float, int]:
+        v = e["log"]["validation"]
+        return (v["success_rate"], -v["collision_rate"] - v["crash_rate"], e["iteration"])
+
+    return max(scored, key=key)

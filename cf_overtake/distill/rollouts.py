@@ -1,0 +1,276 @@
+"""DAgger rollouts: the mixture policy flies, the expert labels every visited state.
+
+Rollouts run in parallel over spawned processes; each builds one env and one labelling
+expert once and flies many episodes. The student travels to them as NumPy weights (no
+torch in the workers).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from cf_overtake.distill.config import DistillConfig, beta_schedule
+from cf_overtake.dynamics import RATE
+from cf_overtake.policies.student import StudentNetwork
+
+__all__ = [
+    "RolloutTask",
+    "EpisodeRecord",
+    "RolloutPool",
+    "run_rollout",
+    "make_expert",
+    "rollout_tasks",
+    "collect",
+]
+
+
+@dataclass(frozen=True)
+class RolloutTask:
+    """One rollout: which episode, how much expert, which student (None: expert only)."""
+
+    iteration: int
+    episode: int
+    seed: int
+    scenario: str
+    beta: float
+    student: StudentNetwork | None
+
+
+@dataclass
+class EpisodeRecord:
+    """One rollout's labelled states and outcome.
+
+    :param observations: visited observations (T, 26) float32.
+    :param expert_actions: the expert's action at each (T, 4) float32.
+    :param label_ok: the expert's solve succeeded there (T,) (only those train).
+    :param expert_applied: whose action was applied (T,).
+    :param family: the scenario drawn (``mixed`` draws a family per episode).
+    """
+
+    iteration: int
+    episode: int
+    seed: int
+    scenario: str
+    family: str
+    beta: float
+    observations: np.ndarray
+    expert_actions: np.ndarray
+    label_ok: np.ndarray
+    expert_applied: np.ndarray
+    success: bool
+    collision: bool
+    crashed: bool
+    steps: int
+    min_separation_m: float
+    expert_ms_median: float
+
+    def summary(self) -> dict[str, Any]:
+        """Outcome figures (no arrays)."""
+        return {
+            "iteration": self.iteration, "episode": self.episode, "seed": self.seed,
+            "scenario": self.scenario, "family": self.family, "beta": self.beta,
+            "success": self.success, "collision": self.collision, "crashed": self.crashed,
+            "steps": self.steps, "min_separation_m": self.min_separation_m,
+            "student_fraction": float(1.0 - np.mean(self.expert_applied)),
+            "label_failures": int(np.sum(~self.label_ok)),
+            "expert_ms_median": self.expert_ms_median,
+        }  # fmt: skip
+
+
+def run_rollout(env: Any, expert: Any, task: RolloutTask) -> EpisodeRecord:
+    """Fly one DAgger episode: label every state with the expert, apply the mixture.
+
+    The expert is stateful (warm start, delay compensation, disturbance estimate), so it
+    runs on every step, also when the student's action is applied; it is then told which
+    action was really sent (``record_applied``).
+    """
+    from cf_overtake.policies.base import ScenarioAware
+
+    rng = np.random.default_rng([task.seed, 7919])
+    obs, info = env.reset(seed=task.seed, options={"scenario": task.scenario})
+    scenario = env.unwrapped.scenario
+    expert.reset()
+    if isinstance(expert, ScenarioAware):
+        expert.set_scenario(scenario)
+    observations, labels, ok, applied, compute = [], [], [], [], []
+    min_sep = float(info["separation_m"])
+    success = collision = crashed = False
+    while True:
+        label = np.asarray(expert.act(obs), dtype=np.float32)
+        diag = expert.diagnostics
+        use_expert = task.student is None or rng.random() < task.beta
+        if use_expert:
+            action = label
+        else:
+            action = task.student(obs)
+            expert.record_applied(action)
+        observations.append(obs)
+        labels.append(label)
+        ok.append(diag.status == "ok")
+        applied.append(use_expert)
+        compute.append(diag.compute_ms)
+        obs, _, terminated, truncated, info = env.step(action)
+        min_sep = min(min_sep, float(info["separation_m"]))
+        success = success or bool(info["is_success"])
+        collision = collision or bool(info["collision"])
+        crashed = crashed or bool(info["out_of_bounds"]) or bool(info["floor_contact"])
+        if terminated or truncated:
+            break
+    return EpisodeRecord(
+        task.iteration, task.episode, task.seed, task.scenario, scenario.name, task.beta,
+        np.asarray(observations, dtype=np.float32), np.asarray(labels, dtype=np.float32),
+        np.asarray(ok, dtype=bool), np.asarray(applied, dtype=bool),
+        success and not collision, collision, crashed, len(labels), min_sep,
+        float(np.median(compute)),
+    )  # fmt: skip
+
+
+def make_env(config: DistillConfig) -> Any:
+    """A rollout env (its scenario is set per episode at reset)."""
+    import gymnasium as gym
+
+    import cf_overtake  # noqa: F401  (registers the env)
+
+    return gym.make(
+        "CfOvertake-v0",
+        max_episode_steps=config.max_episode_steps,
+        **{**config.env_kwargs(config.scenarios[0]), **config.rollout_env_overrides},
+    )
+
+
+def make_expert(config: DistillConfig) -> Any:
+    """The labelling expert: the MPC (for the run's control mode) with
+    ``label_iterations`` RTI iterations per step and the teacher's changes."""
+    from cf_overtake.mpc.config import ModelName
+    from cf_overtake.policies import load_policy
+    from cf_overtake.policies.iterated_mpc import iterated_expert
+    from cf_overtake.policies.mpc_policy import MPCPolicy
+
+    expert = load_policy(config.expert, config.env_kwargs(config.scenarios[0]))
+    if not isinstance(expert, MPCPolicy):
+        raise ValueError(f"the expert must be an MPC policy (.toml), got {config.expert!r}")
+    changes: dict[str, Any] = {}
+    if config.label_safety_margin_m is not None:
+        changes["safety_margin_m"] = float(config.label_safety_margin_m)
+    if config.label_slack_l1 is not None:
+        changes["slack_l1"] = float(config.label_slack_l1)
+    if config.label_rate_weight is not None and expert.config.model != ModelName.ATTITUDE:
+        q = list(expert.config.q_diag)
+        q[RATE] = [float(config.label_rate_weight)] * 3
+        changes["q_diag"] = tuple(q)
+    env = None
+    if config.label_velocity_bound_mps is not None:
+        params = replace(expert.env.params, velocity_bound_mps=config.label_velocity_bound_mps)
+        env = replace(expert.env, params=params)
+    return iterated_expert(expert, config.label_iterations, env, **changes)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(config: DistillConfig) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    # acados prints failed QPs from C straight to fd 1 (the label is then dropped as not
+    # "ok"); the workers have nothing else to say there.
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+    _WORKER["env"] = make_env(config)
+    _WORKER["expert"] = make_expert(config)
+
+
+def _worker_rollout(task: RolloutTask) -> EpisodeRecord:
+    return run_rollout(_WORKER["env"], _WORKER["expert"], task)
+
+
+class RolloutPool:
+    """Worker processes (spawned), each with one env and one expert, kept for a whole run.
+
+    :param config: the run (its ``workers``, env and expert).
+    """
+
+    def __init__(self, config: DistillConfig) -> None:
+        self.config = config
+        self._pool: ProcessPoolExecutor | None = None
+        self._local: tuple[Any, Any] | None = None
+        if config.workers > 1:
+            self._pool = ProcessPoolExecutor(
+                config.workers, mp_context=mp.get_context("spawn"),
+                initializer=_worker_init, initargs=(config,),
+            )  # fmt: skip
+        else:
+            self._local = (make_env(config), make_expert(config))
+
+    def map(self, tasks: list[RolloutTask]) -> Iterator[EpisodeRecord]:
+        """The tasks' records, in completion order."""
+        if self._pool is None:
+            assert self._local is not None
+            env, expert = self._local
+            for task in tasks:
+                yield run_rollout(env, expert, task)
+            return
+        futures = [self._pool.submit(_worker_rollout, t) for t in tasks]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def close(self) -> None:
+        """Stop the workers."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+        self._local = None
+
+    def __enter__(self) -> RolloutPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def rollout_tasks(
+    config: DistillConfig, iteration: int, student: StudentNetwork | None
+) -> list[RolloutTask]:
+    """The rollouts of one iteration: seeds, scenarios and the mixture's beta."""
+    beta = 1.0 if student is None else beta_schedule(config, iteration)
+    names = config.scenarios
+    return [
+        RolloutTask(iteration, j, config.seed_base + 10_000 * iteration + j,
+                    names[j % len(names)], beta, student)
+        for j in range(config.episodes_per_iteration)
+    ]  # fmt: skip
+
+
+def collect(
+    pool: RolloutPool,
+    config: DistillConfig,
+    iteration: int,
+    student: StudentNetwork | None,
+    progress: bool = True,
+) -> list[EpisodeRecord]:
+    """All rollouts of one iteration, sorted by episode (the same records whatever the
+    number of workers: each episode's randomness comes from its own seed)."""
+    tasks = rollout_tasks(config, iteration, student)
+    bar = tqdm(total=len(tasks), desc=f"DAgger {iteration} rollouts (beta {tasks[0].beta:.2f})",
+               unit="ep", disable=not progress)  # fmt: skip
+    records: list[EpisodeRecord] = []
+    try:
+        for rec in pool.map(tasks):
+            records.append(rec)
+            bar.update()
+            bar.set_postfix(success=f"{np.mean([r.success for r in records]):.2f}",
+                            samples=sum(r.steps for r in records))  # fmt: skip
+    finally:
+        bar.close()
+    return sorted(records, key=lambda r: r.episode)

@@ -1,0 +1,232 @@
+"""The student: an SB3 ``ActorCriticPolicy`` in a ``PPO`` model, trained by regression.
+
+The student is an SB3 ``ActorCriticPolicy`` inside a ``PPO`` model (so ``PPO.load``
+opens it and PPO can fine-tune it) whose features extractor computes the canonical
+frame and a fixed normalisation
+(:class:`~cf_overtake.policies.student_network.CanonicalNormalizer`). It is trained by
+mean-squared error on the expert's actions in a short torch loop of our own.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from cf_overtake.distill.config import DistillConfig
+from cf_overtake.distill.dataset import Dataset
+from cf_overtake.envs.observation import (
+    OBS_OBST_REL_POS,
+    OBS_OBST_REL_VEL,
+    OBS_POS,
+    OBS_PREV_ACTION,
+    OBS_QUAT,
+    OBS_RATE,
+    OBS_SIZE,
+    OBS_TARGET_REL,
+    OBS_VEL,
+)
+from cf_overtake.policies.canonical import CANONICAL_SIZE, canonical_features_batch
+from cf_overtake.policies.student import STUDENT_META_KEY, StudentNetwork
+
+__all__ = [
+    "training_env",
+    "make_student_model",
+    "train_student",
+    "action_mse",
+    "feature_matrix",
+    "std_floor",
+]
+
+
+def std_floor(features: str) -> np.ndarray:
+    """Floors of the normalisation's std per feature: the expert's own data barely vary
+    in some components (tilt, rates), and dividing by a tiny std would blow up the
+    student's inputs on the states it drives into itself."""
+    if features == "observation":
+        floor = np.zeros(OBS_SIZE)
+        for block, value in (
+            (OBS_POS, 0.05), (OBS_TARGET_REL, 0.05), (OBS_QUAT, 0.02), (OBS_VEL, 0.02),
+            (OBS_RATE, 0.05), (OBS_OBST_REL_POS, 0.05), (OBS_OBST_REL_VEL, 0.02),
+            (OBS_PREV_ACTION, 0.01),
+        ):  # fmt: skip
+            floor[block] = value
+        return floor
+    floor = np.zeros(CANONICAL_SIZE)
+    for block, value in (
+        (slice(0, 3), 0.05), (slice(3, 8), 0.02), (slice(8, 11), 0.02), (slice(11, 14), 0.05),
+        (slice(14, 17), 0.05), (slice(17, 20), 0.02), (slice(20, 24), 0.01),
+        (slice(24, 30), 0.1),
+    ):  # fmt: skip
+        floor[block] = value
+    return floor
+
+
+def feature_matrix(config: DistillConfig, observations: np.ndarray) -> np.ndarray:
+    """The student's inputs for these observations (n, 26) -> (n, 30 or 26)."""
+    if config.features == "canonical":
+        return canonical_features_batch(observations)
+    return np.asarray(observations, dtype=np.float32)
+
+
+def training_env(config: DistillConfig, n_envs: int = 1) -> Any:
+    """A DummyVecEnv over the rollout scenarios (PPO wants an env to be built)."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import cf_overtake  # noqa: F401
+
+    def factory(name: str) -> Any:
+        return lambda: gym.make(
+            "CfOvertake-v0", max_episode_steps=config.max_episode_steps, **config.env_kwargs(name)
+        )
+
+    names = [config.scenarios[i % len(config.scenarios)] for i in range(n_envs)]
+    return DummyVecEnv([factory(n) for n in names])
+
+
+def student_meta(config: DistillConfig) -> dict[str, Any]:
+    """What the saved student was trained for (read back by the student loader)."""
+    return {
+        "env_options": dict(config.env_options),
+        "control": config.control.value,
+        "features": config.features,
+    }
+
+
+def make_student_model(config: DistillConfig, data: Dataset) -> Any:
+    """A fresh PPO model whose policy is the student, normalised on ``data``'s states."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from cf_overtake.policies.student_network import normalizer_stats, student_policy_kwargs
+
+    train, _ = data.split(config.holdout_every)
+    mean, std = normalizer_stats(
+        feature_matrix(config, data.observations[train]), std_floor(config.features)
+    )
+    torch.manual_seed(config.seed)
+    model = PPO(
+        "MlpPolicy",
+        training_env(config, n_envs=1),
+        learning_rate=config.finetune_learning_rate,
+        n_steps=512,
+        batch_size=256,
+        n_epochs=5,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.1,
+        ent_coef=0.0,
+        target_kl=0.02,
+        policy_kwargs=student_policy_kwargs(
+            mean, std, config.net_arch, config.log_std_init, config.features
+        ),
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+    )
+    # Start from the mean expert action (near hover) rather than from zero.
+    with torch.no_grad():
+        model.policy.action_net.bias.copy_(torch.as_tensor(data.actions[train].mean(axis=0)))
+    setattr(model, STUDENT_META_KEY, student_meta(config))
+    return model
+
+
+def action_mse(network: StudentNetwork, observations: np.ndarray, actions: np.ndarray) -> float:
+    """Mean squared error to the expert's actions (normalised action units^2)."""
+    if len(actions) == 0:
+        return float("nan")
+    return float(np.mean((network.batch(observations) - actions) ** 2))
+
+
+def train_student(
+    policy: Any,
+    data: Dataset,
+    config: DistillConfig,
+    epochs: int,
+    *,
+    progress: bool = True,
+    desc: str = "train",
+) -> dict[str, Any]:
+    """Regress the policy's mean action on the expert's (MSE), Adam with a cosine step size.
+
+    The features of the whole dataset are computed once (the extractor's canonical frame
+    has no parameters), and the actor's layers are trained on them.
+
+    :returns: ``train_mse`` and ``holdout_mse`` per epoch, wall time.
+    """
+    import torch
+
+    torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines (~20x slower)
+    train, held = data.split(config.holdout_every)
+    extractor = policy.pi_features_extractor
+
+    def features(mask: np.ndarray) -> torch.Tensor:
+        with torch.no_grad():
+            return extractor(torch.as_tensor(data.observations[mask]))
+
+    x, xh = features(train), features(held)
+    y, yh = torch.as_tensor(data.actions[train]), torch.as_tensor(data.actions[held])
+
+    def actor(f: torch.Tensor) -> torch.Tensor:
+        return policy.action_net(policy.mlp_extractor.forward_actor(f))
+
+    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    optimizer = torch.optim.Adam(params, lr=config.learning_rate)
+    n = len(y)
+    steps_per_epoch = max(1, math.ceil(n / config.batch_size))
+    total = max(1, epochs * steps_per_epoch)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda k: 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(k / total, 1.0)))
+    )
+    generator = torch.Generator().manual_seed(config.seed)
+    history: dict[str, list[float]] = {"train_mse": [], "holdout_mse": []}
+    t0 = time.perf_counter()
+    policy.set_training_mode(True)
+    bar = tqdm(range(epochs), desc=desc, unit="epoch", disable=not progress)
+    for _ in bar:
+        order = torch.randperm(n, generator=generator)
+        running = 0.0
+        for k in range(steps_per_epoch):
+            idx = order[k * config.batch_size : (k + 1) * config.batch_size]
+            loss = torch.mean((actor(x[idx]) - y[idx]) ** 2)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            running += loss.item() * len(idx)
+        with torch.no_grad():
+            held_mse = float(torch.mean((actor(xh) - yh) ** 2)) if len(yh) else float("nan")
+        history["train_mse"].append(running / max(n, 1))
+        history["holdout_mse"].append(held_mse)
+        bar.set_postfix(train=f"{running / max(n, 1):.2e}", holdout=f"{held_mse:.2e}")
+    policy.set_training_mode(False)
+    return {"epochs": epochs, "samples": int(n), "held_out_samples": int(len(yh)),
+            "wall_time_s": time.perf_counter() - t0, **history}  # fmt: skip
+
+
+def finetune(model: Any, config: DistillConfig, steps: int, progress: bool = True) -> dict:
+    """PPO from the distilled student; the critic first learns alone (actor frozen) for
+    ``finetune_value_warmup`` of the steps, so the first policy updates do not follow
+    an untrained value function."""
+    import torch
+
+    torch.set_num_threads(1)
+    p = model.policy
+    actor = [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(), p.log_std]
+    warm = int(steps * config.finetune_value_warmup)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        p.log_std.fill_(config.finetune_log_std)
+    for q in actor:
+        q.requires_grad_(False)
+    if warm:
+        model.learn(warm, progress_bar=False, reset_num_timesteps=True)
+    for q in actor:
+        q.requires_grad_(True)
+    if steps - warm > 0:
+        model.learn(steps - warm, progress_bar=False, reset_num_timesteps=warm == 0)
+    return {"steps": steps, "value_warmup_steps": warm, "wall_time_s": time.perf_counter() - t0}
