@@ -286,3 +286,35 @@ def test_ctrl_c_exits_130_and_leaves_a_readable_flight_log(presses: int, tmp_pat
     log = np.load(tmp_path / "flight.npz")
     assert {"takeoff", "policy"} <= set(log["phase"].tolist())
     assert len(log["t_s"]) > 100
+
+
+def test_fly_path_gives_the_attitude_mpc_its_noise_tolerant_weights() -> None:
+    seen: dict[str, object] = {}
+
+    def load_policy(name, env_config, **overrides):
+        seen.update(name=name, env_config=env_config, overrides=overrides)
+        return GoToPolicy()
+
+    config = app._flight_config(FlyArgs(sim=True, fast=True))
+    with patch("cf_overtake.policies.load_policy", side_effect=load_policy, create=True):
+        app._load_policy(FlyArgs(sim=True, fast=True), config)
+    assert seen["env_config"]["control"] == "attitude"
+    assert seen["overrides"] == app.FLY_MPC_OVERRIDES
+    with patch("cf_overtake.policies.load_policy", side_effect=load_policy, create=True):
+        app._load_policy(FlyArgs(sim=True, fast=True, policy="agents/x.toml"), config)
+    assert seen["overrides"] == {}  # a settings file of the user's is taken as it is
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["seed", "overtake", "crossing"])
+def test_mpc_setpoints_on_the_fly_path_change_at_most_2_deg_rms_per_step(
+    scenario: str, tmp_path: Path
+) -> None:
+    _require_load_policy()
+    out = tmp_path / "summary.json"
+    args = FlyArgs(sim=True, fast=True, live=False, scenario=scenario, json_path=str(out))
+    assert app.main(args) == 0
+    summary = json.loads(out.read_text())
+    assert summary["reached_target"] and summary["counters"]["geofence"] == 0
+    assert summary["setpoint_step_rms_deg"] <= 2.0, summary["setpoint_step_rms_deg"]
+    assert summary["min_obstacle_distance_m"] > 0.138  # outside the keep-out 3d

@@ -202,10 +202,32 @@ def _check(args: FlyArgs) -> None:
     check_output_path(args.json_path, directory=False, what="--json")
 
 
+FLY_MPC_OVERRIDES: dict[str, Any] = {
+    "attitude_r_diag": (6000.0, 6000.0, 10.0, 300.0),
+    "slack_l1": 1e3,
+    "slack_l2": 1e3,
+}
+"""The attitude MPC's settings on the fly.py path (``--policy mpc``; the env's expert
+keeps ``agents/mpc_expert.toml``'s).
+
+Why: the estimate a Crazyflie sends is noisy (the simulated EKF: 5 mm/s per packet on
+the velocity), and the expert flies along its soft velocity bound. There, with slack
+weights of 1e4, the OCP asked the whole correction of each noisy sample at stage 1,
+and through the attitude loop's lag (tau = 1/6 s) a 5 mm/s correction in 20 ms is a
+~12 deg setpoint jump: roll and pitch setpoints changed 9.4-10.2 deg RMS (max 31 deg)
+per 20 ms step (measured without estimator noise: 3.5 deg; with the velocity noise
+alone: 9.9). A 20x heavier tilt weight and 10x softer slack: 1.75-1.77 deg RMS (max
+6.5 deg), every scenario still reached, clearances 0.175 / 0.453 / 0.245 m instead of
+0.149 / 0.421 / 0.226 (overtake / seed / crossing, ``fly.py --sim --fast``)."""
+
+
 def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
     from cf_overtake.policies import load_policy  # mpc, nn, paths
 
     env_config = config.env_config()
+    overrides: dict[str, Any] = {}
+    if args.policy == "mpc" and args.control in (None, str(ControlMode.ATTITUDE)):
+        overrides = dict(FLY_MPC_OVERRIDES)
     if args.control is None:
         if _is_mpc(args.policy):
             # The MPC plans with the attitude-controlled drone for send_setpoint flight
@@ -214,7 +236,7 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
         else:
             env_config.pop("control")  # let the policy keep its own
     try:
-        return load_policy(args.policy, env_config)
+        return load_policy(args.policy, env_config, **overrides)
     except (ValueError, FileNotFoundError):
         raise  # already a message for the user
     except Exception as exc:

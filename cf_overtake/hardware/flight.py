@@ -575,6 +575,14 @@ class _Flight:
             if np.any(policy):
                 r.min_obstacle_distance_m = float(columns["dist_obstacle_m"][policy].min())
                 r.final_distance_to_target_m = float(columns["dist_target_m"][policy][-1])
+                angles = np.stack(
+                    [columns["setpoint_roll_deg"][policy], columns["setpoint_pitch_deg"][policy]]
+                )
+                steps = np.diff(angles, axis=1)
+                steps = steps[:, np.all(np.isfinite(steps), axis=0)]
+                if steps.size:
+                    r.setpoint_step_rms_deg = float(np.sqrt(np.mean(steps**2)))
+                    r.setpoint_step_max_deg = float(np.abs(steps).max())
         self.log.metadata.update(
             outcome=str(r.outcome),
             reason=r.reason,

@@ -141,6 +141,10 @@ class FlightResult:
     compute_ms_p95: float = float("nan")
     compute_ms_max: float = float("nan")
     slipped_ticks: int = 0
+    setpoint_step_rms_deg: float = float("nan")
+    """RMS change of the roll and pitch setpoints from one policy tick to the next (deg)."""
+    setpoint_step_max_deg: float = float("nan")
+    """Largest such change (deg)."""
     hover_thrust_scale: float = float("nan")
     """Hover thrust the take-off measured over the nominal weight (-); the policy's
     thrust is scaled by it."""
