@@ -26,26 +26,18 @@ simulated time (``--fast``: as fast as possible).
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
-from cf_overtake import quaternion as quat
-from cf_overtake.envs.actions import AttitudeCommand
-from cf_overtake.envs.attitude_controller import AttitudeController
-from cf_overtake.envs.model import load_scene, rotor_ctrl
 from cf_overtake.envs.realism import ObservationNoise
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.conversions import (
     STATE_ESTIMATE_VARIABLES,
     AttitudeSetpoint,
     decode_state_estimate,
-    encode_state_estimate,
-    setpoint_to_attitude,
 )
 from cf_overtake.hardware.link import (
     Link,
@@ -54,14 +46,11 @@ from cf_overtake.hardware.link import (
     StateEstimate,
     SupervisorState,
 )
+from cf_overtake.hardware.link_health import StreamLossMeter
+from cf_overtake.hardware.sim_drone import ESTIMATOR_NOISE, DroneConfig, SimDrone
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["RadioModel", "FaultPlan", "SimLinkConfig", "SimLink", "ESTIMATOR_NOISE"]
-
-ESTIMATOR_NOISE = ObservationNoise(
-    position_m=0.001, attitude_rad=0.002, velocity_mps=0.005, rate_radps=0.005
-)
-"""Default noise of the simulated EKF output: a real estimate moves by >= 1 LSB per packet."""
 
 
 @dataclass(frozen=True)
@@ -146,71 +135,6 @@ class SimLinkConfig:
     seed: int = 0
 
 
-class _Firmware:
-    """The parts of the firmware between the radio and the attitude controller."""
-
-    def __init__(self, firmware: FirmwareParams) -> None:
-        self.firmware = firmware
-        self.armed = False
-        self.thrust_locked = True
-        self.shutdown = False  # the watchdog's lock, until reboot
-        self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
-        self.last_setpoint_s = -math.inf
-        self.streaming = False
-
-    def receive(self, t_s: float, message: object) -> None:
-        match message:
-            case "arm":
-                self.armed = not self.shutdown  # a locked supervisor refuses
-            case "stop":
-                self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
-                self.streaming = False
-            case "notify":
-                # The low-level setpoint loses its priority: nothing commands the motors
-                # any more, and the thrust is locked until a new zero setpoint.
-                self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
-                self.thrust_locked = True
-                self.streaming = False
-            case AttitudeSetpoint() as setpoint:
-                if setpoint.thrust == 0:
-                    self.thrust_locked = False
-                roll, pitch, yaw_rate, thrust = setpoint_to_attitude(setpoint, self.firmware)
-                if self.thrust_locked:
-                    thrust = 0.0
-                self.command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
-                self.last_setpoint_s = t_s
-                self.streaming = True
-
-    def active_command(self, t_s: float) -> AttitudeCommand:
-        """What the controller flies now, after the commander's watchdog."""
-        if self.streaming:
-            silence = t_s - self.last_setpoint_s
-            if silence > self.firmware.watchdog_lock_s:
-                self.shutdown = True
-            elif silence > self.firmware.watchdog_level_s:
-                return AttitudeCommand(0.0, 0.0, 0.0, self.command.thrust_n)
-        if self.shutdown or not self.armed:
-            return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
-        return self.command
-
-    @property
-    def motors_enabled(self) -> bool:
-        return self.armed and not self.shutdown
-
-    def supervisor_bitfield(self, tumbled: bool) -> int:
-        """The supervisor's state bits (see :class:`~cf_overtake.hardware.link.SupervisorState`)."""
-        locked = self.shutdown
-        bits = {
-            0: not locked and not tumbled,  # can be armed
-            1: self.armed and not locked,  # armed
-            3: self.armed and not locked and not tumbled,  # can fly
-            4: self.motors_enabled and self.command.thrust_n > 0,  # flying
-            5: tumbled,
-            6: locked,
-        }
-        return sum(1 << bit for bit, on in bits.items() if on)
-
-
 @dataclass
 class _Packet:
     deliver_s: float
@@ -241,25 +165,28 @@ class SimLink(Link):
         self.history: list[tuple[float, np.ndarray, bool]] = []
 
     # ------------------------------------------------------------------ lifecycle
+    def drone_config(self) -> DroneConfig:
+        """The drone part of the configuration."""
+        c = self.config
+        return DroneConfig(
+            estimator_noise=c.estimator_noise,
+            vbat_v=c.vbat_v,
+            battery_sag_at_hover_v=c.battery_sag_at_hover_v,
+            start_offset_m=c.start_offset_m,
+            mass_scale=c.mass_scale,
+            motor_scale=c.motor_scale,
+            supervisor_locked=c.supervisor_locked,
+            physics_dt_s=c.physics_dt_s,
+            motor_time_constant_s=c.motor_time_constant_s,
+        )
+
     def open(self) -> None:
         cfg = self.config
-        self._model, ids = load_scene(
-            self.physical_params(), cfg.physics_dt_s, cfg.motor_time_constant_s
-        )
-        self._data = mujoco.MjData(self._model)
-        self._actuators = list(ids.actuators)
-        self._ground_z = float(self._model.geom_size[ids.ego_geom][2])
-        x, y, _ = np.asarray(self.scenario.start_m) + (*cfg.start_offset_m, 0.0)
-        self._data.qpos[0:7] = (x, y, self._ground_z, 1.0, 0.0, 0.0, 0.0)
-        self._data.qvel[:] = 0.0
-        self._data.mocap_pos[ids.obstacle_mocap] = self.scenario.obstacle_start_m
-        self._data.mocap_pos[ids.target_mocap] = self.scenario.target_m
-        mujoco.mj_forward(self._model, self._data)
-        self._controller = AttitudeController(self.params, self.firmware, cfg.physics_dt_s)
-        self._rpm = np.zeros(4)
-        self._fw = _Firmware(self.firmware)
-        self._fw.shutdown = cfg.supervisor_locked
         self._rng = np.random.default_rng(cfg.seed)
+        self.drone = SimDrone(
+            self.scenario, self.drone_config(), self.params, self.firmware, self._rng
+        )
+        self._fw = self.drone.fw
         self._t = 0.0  # simulated time (s)
         self._wall0 = time.monotonic()
         self._uplink: deque[_Packet] = deque()
@@ -272,31 +199,22 @@ class SimLink(Link):
         self._estimate: StateEstimate | None = None
         self._vbat: float | None = None
         self._last_ack_s = 0.0
-        self._recent_uplink: deque[bool] = deque(maxlen=100)
+        self._loss = StreamLossMeter(cfg.estimate_period_s * 1e3)
         self._stats = LinkStats()
         self.history = []
-        self.touchdown_speed_mps = 0.0
         self._open = True
 
     def close(self) -> None:
         self._open = False
 
     def physical_params(self) -> CrazyflieParams:
-        """The simulated drone's real parameters: ``params`` with the configured mass and
-        motor strength (the onboard controller and the host keep the nominal ones)."""
-        cfg, p = self.config, self.params
-        return replace(
-            p,
-            mass_kg=p.mass_kg * cfg.mass_scale,
-            ct_n_per_rpm2=p.ct_n_per_rpm2 * cfg.motor_scale,
-            cd_nm_per_rpm2=p.cd_nm_per_rpm2 * cfg.motor_scale,
-        )
+        """The simulated drone's real parameters (see :meth:`SimDrone.physical_params`)."""
+        return self.drone.physical_params()
 
-    def battery_under_load_v(self, thrust_n: float) -> float:
-        """Battery voltage (V) while the rotors make ``thrust_n`` (N) in total."""
-        cfg = self.config
-        load = max(thrust_n, 0.0) / self.params.weight_n
-        return cfg.vbat_v - cfg.battery_sag_at_hover_v * load**1.5
+    @property
+    def touchdown_speed_mps(self) -> float:
+        """Fastest vertical speed at the floor so far (m/s)."""
+        return self.drone.touchdown_speed_mps
 
     # ------------------------------------------------------------------ clock
     def now(self) -> float:
@@ -338,9 +256,7 @@ class SimLink(Link):
         self._require_open()
         self._catch_up()
         t = self.now()
-        lost = self._lost(t)
-        self._recent_uplink.append(lost)
-        if lost:
+        if self._lost(t):
             return
         self._last_ack_s = t
         deliver = max(t + self._latency(self.config.radio.uplink_latency_s, t), self._last_up_s)
@@ -358,22 +274,12 @@ class SimLink(Link):
     # ------------------------------------------------------------------ physics
     def true_state(self) -> np.ndarray:
         """The true 13-state (p, q with qw >= 0, body velocity, body rates)."""
-        q = np.array(self._data.qpos[3:7])
-        q = -q if q[0] < 0 else q
-        # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
-        v_body = quat.rotation_matrix(q).T @ self._data.qvel[0:3]
-        return np.concatenate([self._data.qpos[0:3], q, v_body, self._data.qvel[3:6]])
+        return self.drone.true_state()
 
     def place(self, state: np.ndarray) -> None:
         """Put the drone at a model state (13,): p, q, body v, body rates; the onboard
         controller is reset to hold its yaw. For tests and flights starting in the air."""
-        x = np.asarray(state, dtype=float)
-        q = quat.normalize(x[3:7])
-        self._data.qpos[0:7] = (*x[0:3], *q)
-        self._data.qvel[0:3] = quat.rotation_matrix(q) @ x[7:10]
-        self._data.qvel[3:6] = x[10:13]
-        self._controller.reset(float(quat.to_euler(q)[2]))
-        mujoco.mj_forward(self._model, self._data)
+        self.drone.place(state)
 
     def _advance_to(self, t_s: float) -> None:
         dt = self.config.physics_dt_s
@@ -384,27 +290,10 @@ class SimLink(Link):
         t = self._t
         while self._uplink and self._uplink[0].deliver_s <= t:
             self._fw.receive(t, self._uplink.popleft().payload)
-        command = self._fw.active_command(t)
-        d = self._data
-        rpm = self._controller.rotor_speeds(command, d.qpos[3:7], d.qvel[3:6])
-        self._rpm = np.asarray(rpm, dtype=float)
-        d.ctrl[self._actuators] = rotor_ctrl(rpm, self.params)
-        mujoco.mj_step(self._model, d)
-        self._ground()
+        self.drone.t = t
+        self.drone.step()
         self._t = t + dt
         self._sample(self._t)
-
-    def _ground(self) -> None:
-        d = self._data
-        if d.qpos[2] < self._ground_z:
-            self.touchdown_speed_mps = max(self.touchdown_speed_mps, float(-d.qvel[2]))
-            d.qpos[2] = self._ground_z
-            yaw = math.atan2(
-                2 * (d.qpos[3] * d.qpos[6] + d.qpos[4] * d.qpos[5]),
-                1 - 2 * (d.qpos[5] ** 2 + d.qpos[6] ** 2),
-            )
-            d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # rests level
-            d.qvel[:] = 0.0
 
     def _sample(self, t: float) -> None:
         cfg = self.config
@@ -415,19 +304,16 @@ class SimLink(Link):
             self.history.append((t, self.true_state(), self._fw.motors_enabled))
         if t + 1e-9 >= self._next_estimate_s:
             self._next_estimate_s += cfg.estimate_period_s
-            self._send_down(t, ("state", self._estimator_packet(t)))
+            self._send_down(t, ("state", (self._estimator_packet(t), t)))
         if t + 1e-9 >= self._next_battery_s:
             self._next_battery_s += cfg.battery_period_s
-            thrust = self.physical_params().ct_n_per_rpm2 * float(np.sum(self._rpm**2))
-            self._send_down(t, ("vbat", self.battery_under_load_v(thrust)))
+            self._send_down(t, ("vbat", self.drone.battery_v()))
 
     def _estimator_packet(self, t: float) -> dict[str, int]:
         freeze = self.config.faults.freeze_estimator_at_s
         if self._frozen is not None:
             return self._frozen
-        zero = np.zeros(3)
-        noisy, _, _ = self.config.estimator_noise.apply(self.true_state(), zero, zero, self._rng)
-        packet = encode_state_estimate(noisy)
+        packet = self.drone.estimate_packet()
         if freeze is not None and t >= freeze:
             self._frozen = packet
         return packet
@@ -435,6 +321,8 @@ class SimLink(Link):
     def _deliver(self, packet: _Packet) -> None:
         kind, value = packet.payload  # type: ignore[misc]
         if kind == "state":
+            value, sent_s = value
+            self._loss.add(sent_s * 1e3)  # the firmware's log timestamp (ms)
             raw = tuple(int(value[name]) for name, _ in STATE_ESTIMATE_VARIABLES)
             state = decode_state_estimate(value)  # the real link's decoder
             self._estimate = StateEstimate(state, packet.deliver_s, raw)
@@ -475,9 +363,7 @@ class SimLink(Link):
     def supervisor_state(self) -> SupervisorState | None:
         self._require_open()
         self._catch_up()
-        rotation = quat.rotation_matrix(self.true_state()[3:7])
-        tumbled = rotation[2, 2] < math.cos(math.radians(60.0))
-        return SupervisorState(self._fw.supervisor_bitfield(tumbled))
+        return SupervisorState(self.drone.supervisor_bitfield())
 
     def arm(self) -> None:
         self._send_up("arm")
@@ -503,10 +389,9 @@ class SimLink(Link):
         rtt = self._latency(radio.uplink_latency_s, t, jitter=False) + self._latency(
             radio.downlink_latency_s, t, jitter=False
         )
-        loss = float(np.mean(self._recent_uplink)) if self._recent_uplink else float("nan")
         return LinkStats(
             latency_ms=rtt * 1e3,
-            packet_loss=loss,
+            packet_loss=self._loss.loss,
             estimates_received=self._stats.estimates_received,
             setpoints_sent=self._stats.setpoints_sent,
         )
