@@ -123,3 +123,64 @@ def test_plan_is_the_network_rolled_out_on_the_model(saved_student: Path) -> Non
     np.testing.assert_allclose(diag.plan_controls[0], rpm, rtol=1e-6)
     assert np.all(np.isfinite(diag.plan_states))
     assert load_student_policy(saved_student, plan_steps=0).plan_steps == 0
+
+
+def _saved_student_for(tmp: Path, control: str) -> Path:
+    """A tiny untrained student saved for the env's control mode ``control``."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cf_overtake.policies.canonical import CANONICAL_SIZE
+    from cf_overtake.policies.student_network import student_policy_kwargs
+
+    env = DummyVecEnv([lambda: gym.make("CfOvertake-v0", control=control)])
+    kwargs = student_policy_kwargs([0.0] * CANONICAL_SIZE, [1.0] * CANONICAL_SIZE, (8, 8))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", seed=0,
+                policy_kwargs=kwargs)  # fmt: skip
+    setattr(model, STUDENT_META_KEY, {"env_options": {"control": control}, "control": control})
+    name = "student_attitude.zip" if control == "attitude" else "student.zip"
+    model.save(tmp / name)
+    return tmp / name
+
+
+def test_load_policy_nn_picks_the_student_of_the_env_control_mode(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cf_overtake.envs.actions import ControlMode
+    from cf_overtake.policies import registry
+
+    monkeypatch.setattr(registry, "agents_dir", lambda: tmp_path)
+    with pytest.raises(FileNotFoundError, match="--control attitude --install"):
+        load_policy("nn", {"control": "attitude"})
+    _saved_student_for(tmp_path, "attitude")
+    _saved_student_for(tmp_path, "rotor_speeds")
+    attitude = load_policy("nn", {"control": "attitude"})
+    assert isinstance(attitude, StudentPolicy) and attitude.control is ControlMode.ATTITUDE
+    assert attitude.plan_steps == 0  # its setpoints are flown as they are
+    assert load_policy("nn", {}).control is ControlMode.ROTOR_SPEEDS
+    env = gym.make("CfOvertake-v0", control="attitude")
+    assert load_policy("nn", env).control is ControlMode.ATTITUDE  # the env itself
+
+
+def test_a_student_for_another_observation_layout_is_refused(tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    env = DummyVecEnv([lambda: gym.make("Pendulum-v1")])
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, device="cpu", seed=0)
+    model.save(tmp_path / "other.zip")
+    with pytest.raises(ValueError, match="observation layout"):
+        load_student_policy(tmp_path / "other.zip")
+
+
+def test_shipped_attitude_student_loads_for_the_attitude_env() -> None:
+    from cf_overtake.envs.actions import ControlMode
+    from cf_overtake.policies.agents import agents_dir
+
+    if not (agents_dir() / "student_attitude.zip").is_file():
+        pytest.skip("no shipped attitude student (python scripts/distill.py --control attitude)")
+    policy = load_policy("nn", {"control": "attitude", "action_delay_steps": 1})
+    assert policy.control is ControlMode.ATTITUDE
+    obs, _ = gym.make("CfOvertake-v0", control="attitude").reset(seed=0)
+    action = policy.act(obs)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)

@@ -17,7 +17,12 @@ from cf_overtake.policies.base import Policy
 __all__ = ["load_policy", "agents_dir", "env_config_of", "POLICY_NAMES", "FILTER_OPTIONS"]
 
 POLICY_NAMES = {"mpc": EXPERT_SETTINGS_FILE, "nn": "student.zip"}
-"""Names :func:`load_policy` knows, and their files in ``agents/``."""
+"""Names :func:`load_policy` knows, and their files in ``agents/`` (``nn`` for the
+rotor-speed env; see :data:`STUDENT_FILES` for the student of each control mode)."""
+
+STUDENT_FILES = {"rotor_speeds": "student.zip", "attitude": "student_attitude.zip"}
+"""The shipped student of each env control mode: ``load_policy("nn", env)`` picks the one
+that matches ``env``'s ``control``."""
 
 POLICY_SUFFIXES = (".toml", ".zip")
 """File kinds :func:`load_policy` loads: MPC settings, saved students."""
@@ -56,12 +61,22 @@ def env_config_of(env: Any) -> dict[str, Any]:
     )
 
 
-def _resolve(name_or_path: str | Path) -> Path:
+def _resolve(name_or_path: str | Path, control: str = "rotor_speeds") -> Path:
     key = str(name_or_path)
     if key in POLICY_NAMES:
-        path = agents_dir() / POLICY_NAMES[key]
+        if key == "nn":
+            if control not in STUDENT_FILES:
+                raise ValueError(
+                    f"unknown control mode {control!r}; choose from {sorted(STUDENT_FILES)}"
+                )
+            path = agents_dir() / STUDENT_FILES[control]
+        else:
+            path = agents_dir() / POLICY_NAMES[key]
         if not path.is_file():
-            hint = "run `python scripts/distill.py --install`" if key == "nn" else "reinstall"
+            flag = " --control attitude" if control == "attitude" else ""
+            hint = (
+                f"run `python scripts/distill.py{flag} --install`" if key == "nn" else "reinstall"
+            )
             raise FileNotFoundError(f"policy {key!r} expects {path}, which is missing: {hint}")
         return path
     path = Path(name_or_path)
@@ -132,7 +147,9 @@ def load_policy(name_or_path: str | Path, env: Any = None, **overrides: Any) -> 
     """A policy for the env ``env``.
 
     :param name_or_path: ``"mpc"`` (the expert, ``agents/mpc_expert.toml``), ``"nn"`` (the
-        shipped student, ``agents/student.zip``), or a path to either kind of file.
+        shipped student of the env's control mode: ``agents/student.zip`` for rotor speeds,
+        ``agents/student_attitude.zip`` for ``control="attitude"``), or a path to either
+        kind of file.
     :param env: the env itself (``gym.make(...)``, wrapped or not: its configuration is
         read from it) or a dict of the env's keyword arguments; None: the defaults.
     :param overrides: policy options. MPC: ``[policy]`` / ``[mpc]`` names of its settings
@@ -145,7 +162,8 @@ def load_policy(name_or_path: str | Path, env: Any = None, **overrides: Any) -> 
     :raises ValueError: an unknown policy name.
     """
     env_config = env_config_of(env)
-    path = _resolve(name_or_path)
+    control = env_config.get("control", "rotor_speeds")
+    path = _resolve(name_or_path, str(getattr(control, "value", control)))
     if path.suffix == ".toml":
         return load_mpc_policy(path, env_config, **overrides)
     if path.suffix == ".zip":

@@ -358,7 +358,8 @@ def load_student_policy(
 
     :param env_config: keyword arguments of the env it will act in; its control mode
         and control period must match the student's.
-    :param overrides: ``plan_steps=N`` (default 6, 0: none): the length of the model
+    :param overrides: ``plan_steps=N`` (default 6 for a rotor-speed student, 0 for an
+        attitude student, whose setpoints are flown as they are): the length of the model
         rollout the student reports as its plan (see :class:`StudentPolicy`);
         ``safety_filter=True`` wraps it in the MPC safety filter
         (:mod:`cf_overtake.policies.safety_filter`), whose expert takes the MPC options
@@ -383,6 +384,12 @@ def load_student_policy(
 
     torch.set_num_threads(1)  # docs/software.md §2
     model = load_student_sb3(path)
+    layout = tuple(getattr(model.observation_space, "shape", ()) or ())
+    if layout != (OBS_SIZE,):
+        raise ValueError(
+            f"the student at {path} reads observations of shape {layout}; CfOvertake-v0's "
+            f"are ({OBS_SIZE},): it was saved for another observation layout"
+        )
     meta = dict(getattr(model, STUDENT_META_KEY, None) or {})
     trained_env = dict(meta.get("env_options", {}))
     control = ControlMode(trained_env.get("control", ControlMode.ROTOR_SPEEDS))
@@ -401,7 +408,8 @@ def load_student_policy(
         )
     student = StudentPolicy(
         StudentNetwork.from_sb3(model.policy), control, meta,
-        plan_steps=int(overrides.get("plan_steps", 6)),
+        plan_steps=int(overrides.get("plan_steps",
+                                     6 if control is ControlMode.ROTOR_SPEEDS else 0)),
         action_delay_steps=int(cfg.get("action_delay_steps",
                                        trained_env.get("action_delay_steps", 0))),
         params=cfg.get("params", DEFAULT_PARAMS), control_dt_s=trained_dt,
