@@ -1,7 +1,7 @@
 """Fly the MPC or the distilled policy on a Crazyflie through cflib, or the same code in simulation.
 
     python scripts/fly.py --policy mpc                    # the real drone (Crazyradio)
-    python scripts/fly.py --sim --policy mpc              # simulated, real time
+    python scripts/fly.py --sim --policy mpc              # virtual Crazyflie behind cflib
     python scripts/fly.py --sim --fast --policy nn --json -   # simulated, as fast as possible
     python scripts/fly.py --dry-run --policy mpc          # connect, print, never fly
     python scripts/fly.py --sim --faults all --seeds 0-4 --json outputs/faults.json
@@ -38,6 +38,15 @@ def _one_line(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 
     wrapped.__name__ = parse.__name__
     return wrapped
+
+
+def _pair(text: str) -> tuple[float, float]:
+    """``"1.0,-0.5"`` -> (1.0, -0.5)."""
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected X,Y in metres, got {text!r}") from None
+    return (x, y)
 
 
 def parse_args(argv: list[str] | None = None) -> FlyArgs:
@@ -79,6 +88,13 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
     p.add_argument("--no-figures", dest="figures", action="store_false")
     p.add_argument("--no-live", dest="live", action="store_false", help="no live terminal line")
     p.add_argument(
+        "--param-timeout",
+        dest="param_timeout_s",
+        type=float,
+        default=5.0,
+        help="longest wait for the parameter download after connecting (s)",
+    )
+    p.add_argument(
         "--policy-timeout",
         dest="policy_timeout_s",
         type=float,
@@ -111,6 +127,45 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
         help="freeze the estimator from this time (s)",
     )
     sim.add_argument(
+        "--sim-offset",
+        dest="sim_offset_m",
+        type=_one_line(_pair),
+        default=(0.0, 0.0),
+        help="the drone stands X,Y m from the start (e.g. 1.0,-1.0)",
+    )
+    sim.add_argument(
+        "--sim-mass-scale", type=float, default=1.0, help="real mass / model mass (e.g. 1.1)"
+    )
+    sim.add_argument(
+        "--sim-motor-scale", type=float, default=1.0, help="real / model rotor thrust (e.g. 0.9)"
+    )
+    sim.add_argument(
+        "--sim-locked", action="store_true", help="the supervisor starts Locked (must refuse)"
+    )
+    sim.add_argument(
+        "--sim-vbat", dest="sim_vbat_v", type=float, default=3.9, help="battery at rest (V)"
+    )
+    sim.add_argument(
+        "--sim-vbat-sag",
+        dest="sim_vbat_sag_v",
+        type=float,
+        default=0.0,
+        help="battery sag under the hover load (V)",
+    )
+    sim.add_argument(
+        "--sim-attempt-loss",
+        type=float,
+        default=0.0,
+        help="virtual Crazyflie: loss of one radio attempt (0..1), retried up to 3 times",
+    )
+    sim.add_argument(
+        "--sim-silent-param",
+        dest="sim_silent_params",
+        action="append",
+        default=[],
+        help="virtual Crazyflie: never answer reads of this parameter (repeatable)",
+    )
+    sim.add_argument(
         "--faults",
         type=_one_line(parse_faults),
         default=(),
@@ -122,7 +177,9 @@ def parse_args(argv: list[str] | None = None) -> FlyArgs:
         default=(0, 1, 2, 3, 4),
         help="seeds of the fault campaign, e.g. 0-4 or 1,5,9",
     )
-    return FlyArgs(**vars(p.parse_args(argv)))
+    values = vars(p.parse_args(argv))
+    values["sim_silent_params"] = tuple(values["sim_silent_params"])
+    return FlyArgs(**values)
 
 
 if __name__ == "__main__":

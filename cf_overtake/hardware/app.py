@@ -77,6 +77,21 @@ class FlyArgs:
     :param freeze_estimator_at_s: simulated frozen estimator from this time (s), single flight.
     :param faults: fault campaign: names (see ``cf_overtake.hardware.faults``) or ``all``.
     :param seeds: seeds of the fault campaign.
+    :param param_timeout_s: longest wait for the parameter download and each
+        configuration step after connecting (s).
+    :param sim_offset_m: the simulated drone stands this far (x, y) from the start (m).
+    :param sim_mass_scale: its real mass over the model's (-).
+    :param sim_motor_scale: its rotors' thrust coefficient over the model's (-).
+    :param sim_locked: its supervisor starts Locked (an earlier flight's emergency stop).
+    :param sim_vbat_v: its battery at rest (V).
+    :param sim_vbat_sag_v: the battery's sag under the hover load (V).
+    :param sim_attempt_loss: virtual Crazyflie: loss of one radio attempt, each way (-);
+        the radio retries up to 3 times.
+    :param sim_silent_params: virtual Crazyflie: parameters whose reads it never answers.
+
+    Paths: ``--sim --fast`` (and ``--faults``) fly :class:`SimLink` (simulated time, as
+    fast as possible); ``--sim`` alone flies the virtual Crazyflie behind cflib with the
+    radio's :class:`CflibLink` (real time); without ``--sim``, the Crazyradio.
     """
 
     policy: str = "mpc"
@@ -100,6 +115,15 @@ class FlyArgs:
     freeze_estimator_at_s: float | None = None
     faults: tuple[str, ...] = ()
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    param_timeout_s: float = 5.0
+    sim_offset_m: tuple[float, float] = (0.0, 0.0)
+    sim_mass_scale: float = 1.0
+    sim_motor_scale: float = 1.0
+    sim_locked: bool = False
+    sim_vbat_v: float = 3.9
+    sim_vbat_sag_v: float = 0.0
+    sim_attempt_loss: float = 0.0
+    sim_silent_params: tuple[str, ...] = ()
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -194,6 +218,35 @@ def _check(args: FlyArgs) -> None:
     ):
         if value is not None and not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} is a time in s, >= 0; got {value}")
+    sim_only_drone = (
+        args.sim_offset_m != (0.0, 0.0),
+        args.sim_mass_scale != 1.0,
+        args.sim_motor_scale != 1.0,
+        args.sim_locked,
+        args.sim_vbat_v != 3.9,
+        args.sim_vbat_sag_v != 0.0,
+        args.sim_attempt_loss != 0.0,
+        bool(args.sim_silent_params),
+    )
+    if not args.sim and any(sim_only_drone):
+        raise ValueError("the --sim-* options describe the simulated drone: add --sim")
+    if args.fast and (args.sim_attempt_loss or args.sim_silent_params):
+        raise ValueError(
+            "--sim-attempt-loss and --sim-silent-param are the virtual Crazyflie's "
+            "(--sim without --fast)"
+        )
+    for name, value in (
+        ("--sim-mass-scale", args.sim_mass_scale),
+        ("--sim-motor-scale", args.sim_motor_scale),
+    ):
+        if not (math.isfinite(value) and 0.5 <= value <= 2.0):
+            raise ValueError(f"{name} is a ratio to the model's, 0.5..2; got {value}")
+    if not 0.0 <= args.sim_attempt_loss < 1.0:
+        raise ValueError(
+            f"--sim-attempt-loss is a probability in [0, 1); got {args.sim_attempt_loss}"
+        )
+    if not (math.isfinite(args.param_timeout_s) and args.param_timeout_s > 0):
+        raise ValueError(f"--param-timeout is in s, > 0; got {args.param_timeout_s}")
     if args.faults and not args.seeds:
         raise ValueError("--seeds gives no seed: the campaign would have 0 cases (e.g. 0-4)")
     if args.faults and args.out_dir is not None:
@@ -272,29 +325,97 @@ def _flight_config(args: FlyArgs) -> FlightConfig:
     )
 
 
-def _sim_config(args: FlyArgs, realtime: bool) -> Any:
-    from cf_overtake.hardware.sim_link import FaultPlan, RadioModel, SimLinkConfig
+def _faults(args: FlyArgs) -> Any:
+    from cf_overtake.hardware.sim_link import FaultPlan
 
-    radio = RadioModel(
-        uplink_latency_s=args.uplink_ms / 1e3, downlink_latency_s=args.downlink_ms / 1e3
-    )
-    faults = FaultPlan(
+    return FaultPlan(
         link_drop_at_s=args.link_drop_at_s,
         packet_loss=args.packet_loss,
         latency_spike_at_s=args.latency_spike_at_s,
         freeze_estimator_at_s=args.freeze_estimator_at_s,
     )
-    return SimLinkConfig(realtime=realtime, radio=radio, faults=faults, seed=args.seed)
+
+
+def _sim_config(args: FlyArgs, realtime: bool) -> Any:
+    """The ``--fast`` path's simulated link (and the fault campaign's)."""
+    from cf_overtake.hardware.sim_link import RadioModel, SimLinkConfig
+
+    radio = RadioModel(
+        uplink_latency_s=args.uplink_ms / 1e3, downlink_latency_s=args.downlink_ms / 1e3
+    )
+    drone = _drone_config(args)
+    return SimLinkConfig(
+        realtime=realtime,
+        radio=radio,
+        faults=_faults(args),
+        seed=args.seed,
+        vbat_v=drone.vbat_v,
+        battery_sag_at_hover_v=drone.battery_sag_at_hover_v,
+        start_offset_m=drone.start_offset_m,
+        mass_scale=drone.mass_scale,
+        motor_scale=drone.motor_scale,
+        supervisor_locked=drone.supervisor_locked,
+    )
+
+
+def _drone_config(args: FlyArgs) -> Any:
+    from cf_overtake.hardware.sim_drone import DroneConfig
+
+    return DroneConfig(
+        vbat_v=args.sim_vbat_v,
+        battery_sag_at_hover_v=args.sim_vbat_sag_v,
+        start_offset_m=args.sim_offset_m,
+        mass_scale=args.sim_mass_scale,
+        motor_scale=args.sim_motor_scale,
+        supervisor_locked=args.sim_locked,
+    )
+
+
+def _virtual_crazyflie(args: FlyArgs, scenario: Scenario) -> Link:
+    """``--sim`` without ``--fast``: the virtual Crazyflie behind the real cflib stack,
+    flown by the same :class:`CflibLink` as the radio (real time)."""
+    from cf_overtake.hardware.cflib_link import CflibLink
+    from cf_overtake.hardware.virtual_cf.driver import (
+        VirtualCrazyflieConfig,
+        VirtualRadio,
+        install,
+        register,
+        running_firmware,
+    )
+    from cf_overtake.hardware.virtual_cf.firmware import FirmwareOptions
+
+    install()
+    config = VirtualCrazyflieConfig(
+        scenario,
+        drone=_drone_config(args),
+        firmware_options=FirmwareOptions(silent_params=args.sim_silent_params),
+        radio=VirtualRadio(
+            uplink_latency_s=args.uplink_ms / 1e3,
+            downlink_latency_s=args.downlink_ms / 1e3,
+            attempt_loss=args.sim_attempt_loss,
+        ),
+        faults=_faults(args),
+        seed=args.seed,
+    )
+    uri = register(config)
+
+    def truth() -> Any:
+        firmware = running_firmware(uri)
+        return None if firmware is None else firmware.true_state()
+
+    return CflibLink(uri, probe=False, param_timeout_s=args.param_timeout_s, truth=truth)
 
 
 def _make_link(args: FlyArgs, scenario: Scenario) -> Link:
-    if args.sim:
+    if args.sim and args.fast:
         from cf_overtake.hardware.sim_link import SimLink
 
-        return SimLink(scenario, _sim_config(args, realtime=not args.fast))
+        return SimLink(scenario, _sim_config(args, realtime=False))
+    if args.sim:
+        return _virtual_crazyflie(args, scenario)
     from cf_overtake.hardware.cflib_link import CflibLink
 
-    return CflibLink(args.uri)
+    return CflibLink(args.uri, param_timeout_s=args.param_timeout_s)
 
 
 def _write_json(summary: dict[str, Any], path: str | None) -> None:
@@ -366,7 +487,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
             policy = _load_policy(args, config)
             config = replace(config, control=policy_control(policy, args.control))
             result = fly(link, policy, scenario, config, live=live, log=log)
-            if args.sim:
+            if args.sim and args.fast:
                 link.run_for(1.0)  # type: ignore[attr-defined]  # let the drone settle
     except KeyboardInterrupt:
         live.close()

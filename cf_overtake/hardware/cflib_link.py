@@ -59,6 +59,7 @@ __all__ = [
     "DEFAULT_URI",
     "default_uri",
     "default_cache_dir",
+    "init_drivers",
     "find_crazyflies",
     "make_state_log_config",
 ]
@@ -123,8 +124,9 @@ def _bounded(what: str, call: Callable[[], _T], timeout_s: float) -> _T:
     return result["value"]
 
 
-def _init_drivers() -> None:
-    # cflib.crtp.init_drivers() appends to a global list: call it once per process.
+def init_drivers() -> None:
+    """cflib's drivers, once per process (``cflib.crtp.init_drivers`` appends to a global
+    list each call)."""
     global _drivers_ready
     with _drivers_lock:
         if not _drivers_ready:
@@ -153,7 +155,7 @@ def find_crazyflies(uri: str, timeout_s: float = 10.0) -> list[str]:
     :param timeout_s: longest time to wait for the scan (s).
     :returns: the URIs found.
     """
-    _init_drivers()
+    init_drivers()
     result: dict[str, Any] = {}
 
     def scan() -> None:
@@ -226,6 +228,8 @@ class CflibLink(Link):
     :param param_timeout_s: longest wait for the parameter download after the
         connection, and for each configuration step (s).
     :param supervisor_timeout_s: longest wait for the supervisor's state (s).
+    :param truth: the true state (13,) of a simulated drone behind cflib (the virtual
+        Crazyflie), for the flight log; None on the radio.
     """
 
     def __init__(
@@ -241,6 +245,7 @@ class CflibLink(Link):
         cache_dir: str | Path | None = None,
         param_timeout_s: float = 5.0,
         supervisor_timeout_s: float = 1.0,
+        truth: Callable[[], Any] | None = None,
     ) -> None:
         self.uri = uri or default_uri()
         self._cf = crazyflie
@@ -252,6 +257,7 @@ class CflibLink(Link):
         self._cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self._param_timeout_s = param_timeout_s
         self._supervisor_timeout_s = supervisor_timeout_s
+        self._truth = truth
         self._lock = threading.Lock()
         self._connected = threading.Event()
         self._params_ready = threading.Event()
@@ -269,7 +275,7 @@ class CflibLink(Link):
         if self._probe:
             find_crazyflies(self.uri, self._scan_timeout_s)
         else:
-            _init_drivers()
+            init_drivers()
         if self._cf is None:
             self._cf = Crazyflie(rw_cache=self._prepare_cache())
         cf = self._cf
@@ -422,6 +428,9 @@ class CflibLink(Link):
     # ------------------------------------------------------------------ Link API
     def now(self) -> float:
         return time.monotonic()
+
+    def true_state(self) -> Any:
+        return None if self._truth is None else self._truth()
 
     def sleep_until(self, t_s: float) -> None:
         delay = t_s - time.monotonic()

@@ -542,7 +542,7 @@ class _Flight:
     def _record(self, t_rel: float, state: np.ndarray, verdict: Verdict) -> TickRecord:
         obstacle_p, _ = self.obstacle(t_rel)
         stats = self.link.stats()
-        true_state = getattr(self.link, "true_state", None)
+        true_state = self.link.true_state()
         return TickRecord(
             t_s=t_rel,
             phase=str(self.phase),
@@ -555,7 +555,7 @@ class _Flight:
             estimate_age_ms=self.supervisor.estimate_age_s(self.link.now()) * 1e3,
             latency_ms=stats.latency_ms,
             packet_loss=stats.packet_loss,
-            true_state=None if true_state is None else np.array(true_state(), dtype=float),
+            true_state=None if true_state is None else np.array(true_state, dtype=float),
         )
 
     def finish(self) -> None:

@@ -193,6 +193,10 @@ class Link(ABC):
                 return
             self.sleep_until(min(now + 0.001, until_s))
 
+    def true_state(self) -> np.ndarray | None:
+        """A simulator's true state (13,) for the flight log; None on a real drone."""
+        return None
+
     @abstractmethod
     def battery_voltage(self) -> float | None:
         """The last battery voltage received (V), or None before the first one."""

@@ -1,0 +1,287 @@
+"""A cflib CRTP link driver for the virtual Crazyflie: URIs ``sim://<name>``.
+
+cflib picks a driver by URI (``cflib.crtp.get_link_driver``); :func:`install` adds
+:class:`VirtualCrazyflieDriver` to its list, and :func:`register` makes a URI for one
+virtual Crazyflie's settings. Everything above this driver is cflib's own code and the
+project's :class:`~cf_overtake.hardware.cflib_link.CflibLink`: the same path as the
+Crazyradio.
+
+The driver runs the firmware in real time in a thread (cflib's timeouts, resends and
+pings run on the wall clock, so this path cannot run faster than real time; the
+``--fast`` path is :class:`~cf_overtake.hardware.sim_link.SimLink`). The radio between
+them (:class:`VirtualRadio`) delays each packet, loses single radio attempts (the
+Crazyradio then retries, up to ``max_retries`` times; the packet is lost only if every
+attempt is) and reports cflib's link quality, 100 - 10 x mean retries. The faults of
+:class:`~cf_overtake.hardware.sim_link.FaultPlan` apply: a link drop (every attempt
+lost; cflib hears "Too many packets lost" after ``link_lost_after_s``), extra loss of
+whole packets, a latency spike, a frozen estimator.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import re
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from cflib.crtp.crtpdriver import CRTPDriver
+from cflib.crtp.crtpstack import CRTPPacket
+from cflib.crtp.exceptions import WrongUriType
+
+from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.hardware.sim_drone import DroneConfig, SimDrone
+from cf_overtake.hardware.sim_link import FaultPlan
+from cf_overtake.hardware.virtual_cf.firmware import FirmwareOptions, Packet, VirtualFirmware
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
+
+__all__ = [
+    "URI_SCHEME",
+    "VirtualRadio",
+    "VirtualCrazyflieConfig",
+    "VirtualCrazyflieDriver",
+    "install",
+    "register",
+    "running_firmware",
+]
+
+logger = logging.getLogger(__name__)
+
+URI_SCHEME = "sim://"
+_URI = re.compile(r"^sim://([A-Za-z0-9_.-]+)$")
+
+
+@dataclass(frozen=True)
+class VirtualRadio:
+    """The radio between cflib and the virtual Crazyflie.
+
+    :param uplink_latency_s: host -> drone (s).
+    :param downlink_latency_s: drone -> host (s).
+    :param jitter_s: standard deviation of an extra delay >= 0 (s).
+    :param attempt_loss: probability that one radio attempt fails, each way (-).
+    :param max_retries: retries of a failed attempt before the packet is lost (-).
+    :param retry_s: delay each retry adds (s).
+    :param link_lost_after_s: cflib is told the link is lost after this long without
+        one packet through (s).
+    :param quality_period_s: how often the link quality is reported (s).
+    """
+
+    uplink_latency_s: float = 0.005
+    downlink_latency_s: float = 0.010
+    jitter_s: float = 0.001
+    attempt_loss: float = 0.0
+    max_retries: int = 3
+    retry_s: float = 0.0005
+    link_lost_after_s: float = 0.3
+    quality_period_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class VirtualCrazyflieConfig:
+    """One virtual Crazyflie: the drone, its firmware's failures, the radio, the faults.
+
+    :param scenario: where the drone stands (the start, plus ``drone.start_offset_m``).
+    :param drone: mass, motors, battery, estimator noise, a locked supervisor.
+    :param firmware_options: parameters never answered, a frozen estimator.
+    :param radio: latency, loss, retries.
+    :param faults: link drop, extra loss, latency spike (times from the connection, s).
+    :param params: the nominal parameters (the firmware's model of the drone).
+    :param firmware: the firmware's constants.
+    :param seed: of the noise and the radio's draws.
+    """
+
+    scenario: Scenario
+    drone: DroneConfig = field(default_factory=DroneConfig)
+    firmware_options: FirmwareOptions = field(default_factory=FirmwareOptions)
+    radio: VirtualRadio = field(default_factory=VirtualRadio)
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    params: CrazyflieParams = DEFAULT_PARAMS
+    firmware: FirmwareParams = DEFAULT_FIRMWARE
+    seed: int = 0
+
+
+_registry: dict[str, VirtualCrazyflieConfig] = {}
+_running: dict[str, VirtualFirmware] = {}
+_names = itertools.count()
+_lock = threading.Lock()
+
+
+def register(config: VirtualCrazyflieConfig, name: str | None = None) -> str:
+    """Make a URI for ``config``; cflib connecting to it starts a fresh drone."""
+    with _lock:
+        name = name or f"cf{next(_names)}"
+        _registry[name] = config
+    return URI_SCHEME + name
+
+
+def running_firmware(uri: str) -> VirtualFirmware | None:
+    """The firmware behind ``uri`` since its last connection (to inspect the drone)."""
+    match = _URI.match(uri)
+    return None if match is None else _running.get(match.group(1))
+
+
+def install() -> None:
+    """Let cflib open ``sim://`` URIs (after ``cflib.crtp.init_drivers``; idempotent)."""
+    from cf_overtake.hardware.cflib_link import init_drivers
+
+    init_drivers()
+    import cflib.crtp
+
+    if VirtualCrazyflieDriver not in cflib.crtp.CLASSES:
+        cflib.crtp.CLASSES.insert(0, VirtualCrazyflieDriver)
+
+
+class VirtualCrazyflieDriver(CRTPDriver):
+    """cflib's view of the virtual Crazyflie (see the module doc)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.uri = ""
+        self.needs_resending = False  # the radio below retries, as a Crazyradio does
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._uplink: list[tuple[float, int, Packet]] = []
+        self._downlink: list[tuple[float, int, Packet]] = []
+        self._order = itertools.count()
+        self._retries: deque[int] = deque(maxlen=100)
+        self._last_through_s = 0.0
+        self._last_down_s = 0.0
+        self._link_error_sent = False
+
+    # ------------------------------------------------------------------ cflib API
+    def connect(self, uri: str, radio_link_statistics_callback: Any, link_error_callback: Any):
+        match = _URI.match(uri)
+        if match is None:
+            raise WrongUriType("Not a virtual Crazyflie URI")
+        name = match.group(1)
+        if name not in _registry:
+            raise Exception(f"no virtual Crazyflie {uri}: register it first")
+        cfg = _registry[name]
+        self.uri = uri
+        self.config = cfg
+        self._statistics_cb = radio_link_statistics_callback
+        self._error_cb = link_error_callback
+        self._rng = np.random.default_rng(cfg.seed + 7919)
+        drone = SimDrone(
+            cfg.scenario, cfg.drone, cfg.params, cfg.firmware, np.random.default_rng(cfg.seed)
+        )
+        options = cfg.firmware_options
+        if cfg.faults.freeze_estimator_at_s is not None:
+            options = FirmwareOptions(options.silent_params, cfg.faults.freeze_estimator_at_s)
+        self.firmware = VirtualFirmware(drone, options)
+        _running[name] = self.firmware
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name=f"virtual-cf-{name}", daemon=True)
+        self._thread.start()
+
+    def send_packet(self, pk: CRTPPacket) -> None:
+        t = self.now()
+        arrives = self._through(t, self.config.radio.uplink_latency_s)
+        if arrives is None:
+            return
+        with self._lock:
+            heapq.heappush(
+                self._uplink, (arrives, next(self._order), (pk.port, pk.channel, bytes(pk.data)))
+            )
+
+    def receive_packet(self, wait: float = 0) -> CRTPPacket | None:
+        deadline = None if wait < 0 else time.monotonic() + wait
+        while True:
+            with self._lock:
+                if self._downlink and self._downlink[0][0] <= self.now():
+                    _, _, (port, channel, data) = heapq.heappop(self._downlink)
+                    packet = CRTPPacket()
+                    packet.set_header(port, channel)
+                    packet.data = data
+                    return packet
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+            time.sleep(0.0005)
+
+    def get_status(self) -> str:
+        return "virtual Crazyflie (simulation)"
+
+    def get_name(self) -> str:
+        return "virtual"
+
+    def scan_interface(self, address: Any = None) -> list:
+        return [[URI_SCHEME + name, ""] for name in _registry]
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+
+    # ------------------------------------------------------------------ the radio
+    def now(self) -> float:
+        """Firmware time since the connection (s)."""
+        return time.monotonic() - self._t0
+
+    def _through(self, t: float, latency_s: float) -> float | None:
+        """When a packet sent at t arrives, or None if every attempt failed."""
+        radio, faults = self.config.radio, self.config.faults
+        if faults.link_drop_at_s is not None and t >= faults.link_drop_at_s:
+            return None
+        retries = 0
+        while self._rng.random() < radio.attempt_loss:
+            retries += 1
+            if retries > radio.max_retries:
+                self._retries.append(radio.max_retries)
+                return None
+        self._retries.append(retries)
+        if self._rng.random() < faults.packet_loss:
+            return None
+        spike = 0.0
+        if faults.latency_spike_at_s is not None and (
+            faults.latency_spike_at_s
+            <= t
+            < faults.latency_spike_at_s + faults.latency_spike_duration_s
+        ):
+            spike = faults.latency_spike_s
+        self._last_through_s = t
+        jitter = abs(self._rng.normal(0.0, radio.jitter_s)) if radio.jitter_s > 0 else 0.0
+        return t + latency_s + retries * radio.retry_s + spike + jitter
+
+    def _send_down(self, t: float, packets: list[Packet]) -> None:
+        for packet in packets:
+            arrives = self._through(t, self.config.radio.downlink_latency_s)
+            if arrives is None:
+                continue
+            arrives = max(arrives, self._last_down_s)  # in order, as the radio delivers
+            self._last_down_s = arrives
+            with self._lock:
+                heapq.heappush(self._downlink, (arrives, next(self._order), packet))
+
+    def _run(self) -> None:
+        next_quality = 0.0
+        while not self._stop.is_set():
+            t = self.now()
+            due: list[Packet] = []
+            with self._lock:
+                while self._uplink and self._uplink[0][0] <= t:
+                    due.append(heapq.heappop(self._uplink)[2])
+            try:
+                self._send_down(t, self.firmware.advance_to(t))
+                for packet in due:
+                    self._send_down(t, self.firmware.handle(*packet))
+            except Exception:  # a bug in the emulation: say so, as a link error
+                logger.exception("virtual Crazyflie failed")
+                if self._error_cb is not None:
+                    self._error_cb("virtual Crazyflie failed (see the log)")
+                return
+            if t >= next_quality and self._statistics_cb is not None:
+                next_quality = t + self.config.radio.quality_period_s
+                mean = float(np.mean(self._retries)) if self._retries else 0.0
+                self._statistics_cb({"link_quality": max(0.0, 100.0 - 10.0 * mean)})
+            silent = t - self._last_through_s
+            if not self._link_error_sent and silent > self.config.radio.link_lost_after_s:
+                self._link_error_sent = True
+                if self._error_cb is not None:
+                    self._error_cb("Too many packets lost")
+            time.sleep(0.001)
