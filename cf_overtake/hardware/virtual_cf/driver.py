@@ -142,7 +142,9 @@ class VirtualCrazyflieDriver(CRTPDriver):
     def __init__(self) -> None:
         super().__init__()
         self.uri = ""
-        self.needs_resending = False  # the radio below retries, as a Crazyradio does
+        # A packet can be lost for good (every retry failed): cflib resends requests
+        # that expect an answer, as it does over the Crazyradio.
+        self.needs_resending = True
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -152,6 +154,7 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._retries: deque[int] = deque(maxlen=100)
         self._last_through_s = 0.0
         self._last_down_s = 0.0
+        self._last_up_s = 0.0
         self._link_error_sent = False
 
     # ------------------------------------------------------------------ cflib API
@@ -181,14 +184,14 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._thread.start()
 
     def send_packet(self, pk: CRTPPacket) -> None:
-        t = self.now()
-        arrives = self._through(t, self.config.radio.uplink_latency_s)
-        if arrives is None:
-            return
-        with self._lock:
-            heapq.heappush(
-                self._uplink, (arrives, next(self._order), (pk.port, pk.channel, bytes(pk.data)))
-            )
+        packet = (pk.port, pk.channel, bytes(pk.data))
+        with self._lock:  # the radio's draws and its in-order queue, from any thread
+            arrives = self._through(self.now(), self.config.radio.uplink_latency_s)
+            if arrives is None:
+                return
+            arrives = max(arrives, self._last_up_s)  # in order, as the radio delivers
+            self._last_up_s = arrives
+            heapq.heappush(self._uplink, (arrives, next(self._order), packet))
 
     def receive_packet(self, wait: float = 0) -> CRTPPacket | None:
         deadline = None if wait < 0 else time.monotonic() + wait
@@ -224,7 +227,8 @@ class VirtualCrazyflieDriver(CRTPDriver):
         return time.monotonic() - self._t0
 
     def _through(self, t: float, latency_s: float) -> float | None:
-        """When a packet sent at t arrives, or None if every attempt failed."""
+        """When a packet sent at t arrives, or None if every attempt failed (call with
+        the lock held)."""
         radio, faults = self.config.radio, self.config.faults
         if faults.link_drop_at_s is not None and t >= faults.link_drop_at_s:
             return None
@@ -249,13 +253,13 @@ class VirtualCrazyflieDriver(CRTPDriver):
         return t + latency_s + retries * radio.retry_s + spike + jitter
 
     def _send_down(self, t: float, packets: list[Packet]) -> None:
-        for packet in packets:
-            arrives = self._through(t, self.config.radio.downlink_latency_s)
-            if arrives is None:
-                continue
-            arrives = max(arrives, self._last_down_s)  # in order, as the radio delivers
-            self._last_down_s = arrives
-            with self._lock:
+        with self._lock:
+            for packet in packets:
+                arrives = self._through(t, self.config.radio.downlink_latency_s)
+                if arrives is None:
+                    continue
+                arrives = max(arrives, self._last_down_s)  # in order, as the radio delivers
+                self._last_down_s = arrives
                 heapq.heappush(self._downlink, (arrives, next(self._order), packet))
 
     def _run(self) -> None:
