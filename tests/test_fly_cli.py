@@ -318,3 +318,38 @@ def test_mpc_setpoints_on_the_fly_path_change_at_most_2_deg_rms_per_step(
     assert summary["reached_target"] and summary["counters"]["geofence"] == 0
     assert summary["setpoint_step_rms_deg"] <= 2.0, summary["setpoint_step_rms_deg"]
     assert summary["min_obstacle_distance_m"] > 0.138  # outside the keep-out 3d
+
+
+@pytest.mark.parametrize("shipped", [True, False], ids=["attitude student", "rotor student"])
+def test_nn_flies_the_attitude_student_when_it_is_shipped(shipped: bool, tmp_path: Path) -> None:
+    if shipped:
+        (tmp_path / "student_attitude.zip").write_bytes(b"")
+    seen: dict[str, object] = {}
+
+    def load_policy(name, env_config, **overrides):
+        seen.update(env_config=env_config, overrides=overrides)
+        return GoToPolicy()
+
+    config = app._flight_config(FlyArgs(sim=True, fast=True))
+    with (
+        patch("cf_overtake.policies.agents.agents_dir", return_value=tmp_path),
+        patch("cf_overtake.policies.load_policy", side_effect=load_policy, create=True),
+    ):
+        app._load_policy(FlyArgs(sim=True, fast=True, policy="nn"), config)
+    assert seen["overrides"] == {}
+    if shipped:
+        assert seen["env_config"]["control"] == "attitude"
+    else:
+        assert "control" not in seen["env_config"]  # the rotor student keeps its own
+
+
+@pytest.mark.slow
+def test_fly_sim_fast_flies_the_attitude_student_on_its_own_setpoints(tmp_path: Path) -> None:
+    if not (ROOT / "agents" / "student_attitude.zip").is_file():
+        pytest.skip("the attitude student (agents/student_attitude.zip) does not exist yet")
+    out = tmp_path / "summary.json"
+    args = FlyArgs(sim=True, fast=True, live=False, policy="nn", json_path=str(out))
+    app.main(args)
+    summary = json.loads(out.read_text())
+    assert summary["control"] == "attitude"
+    assert summary["reached_target"], summary

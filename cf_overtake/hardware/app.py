@@ -282,7 +282,11 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
     if args.policy == "mpc" and args.control in (None, str(ControlMode.ATTITUDE)):
         overrides = dict(FLY_MPC_OVERRIDES)
     if args.control is None:
-        if _is_mpc(args.policy):
+        if args.policy == "nn" and _attitude_student_exists():
+            # An attitude-mode student's actions are the setpoints: flown as they are,
+            # not a model rollout of a rotor-speed student.
+            env_config = replace(config, control=str(ControlMode.ATTITUDE)).env_config()
+        elif _is_mpc(args.policy):
             # The MPC plans with the attitude-controlled drone for send_setpoint flight
             # (cf_overtake/mpc/attitude_model.py): its commands are the setpoints.
             env_config = replace(config, control=str(ControlMode.ATTITUDE)).env_config()
@@ -298,6 +302,17 @@ def _load_policy(args: FlyArgs, config: FlightConfig) -> Policy:
             f"could not load policy {args.policy!r}: {type(exc).__name__}: {exc} "
             "(nothing was sent to the drone)"
         ) from exc
+
+
+def _attitude_student_exists() -> bool:
+    """The shipped attitude-mode student (``agents/student_attitude.zip``) is there."""
+    from cf_overtake.policies.agents import agents_dir
+    from cf_overtake.policies.registry import STUDENT_FILES
+
+    try:
+        return (agents_dir() / STUDENT_FILES[str(ControlMode.ATTITUDE)]).is_file()
+    except (FileNotFoundError, KeyError):
+        return False
 
 
 def _is_mpc(policy: str) -> bool:
