@@ -64,6 +64,9 @@ class DistillConfig:
     label_iterations: int = 3
     """SQP real-time iterations per expert step in the rollouts (converged labels on the
     student's states; see cf_overtake.policies.iterated_mpc)."""
+    label_horizon: int | None = None
+    """Teacher: shooting intervals N of the OCP; None: the expert's (20, 0.4 s). A longer
+    horizon sees the obstacle earlier and goes round it more gently."""
     label_safety_margin_m: float | None = 0.05
     """Teacher: keep-out margin beyond 3d (m); None: the expert's (1 cm). The expert
     grazes its margin; a student imitating it to ~1 cm would graze 3d itself."""
@@ -228,7 +231,7 @@ class DistillConfig:
 
 DATA_FIELDS = (
     "scenarios", "env_options", "rollout_env_overrides", "max_episode_steps", "expert",
-    "label_iterations", "label_safety_margin_m", "label_slack_l1", "label_velocity_bound_mps",
+    "label_iterations", "label_horizon", "label_safety_margin_m", "label_slack_l1", "label_velocity_bound_mps",
     "label_rate_weight", "seed_base", "features", "net_arch", "log_std_init",
 )  # fmt: skip
 """Fields a resumed run must keep (they shaped the dataset or the saved network)."""

@@ -158,6 +158,8 @@ def make_expert(config: DistillConfig) -> Any:
     if not isinstance(expert, MPCPolicy):
         raise ValueError(f"the expert must be an MPC policy (.toml), got {config.expert!r}")
     changes: dict[str, Any] = {}
+    if config.label_horizon is not None:
+        changes["horizon"] = int(config.label_horizon)
     if config.label_safety_margin_m is not None:
         changes["safety_margin_m"] = float(config.label_safety_margin_m)
     if config.label_slack_l1 is not None:
