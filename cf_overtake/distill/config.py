@@ -232,7 +232,8 @@ class DistillConfig:
 DATA_FIELDS = (
     "scenarios", "env_options", "rollout_env_overrides", "max_episode_steps", "expert",
     "label_iterations", "label_horizon", "label_safety_margin_m", "label_slack_l1",
-    "label_velocity_bound_mps", "label_rate_weight", "seed_base", "features", "net_arch", "log_std_init",
+    "label_velocity_bound_mps", "label_rate_weight", "seed_base", "features", "net_arch",
+    "log_std_init",
 )  # fmt: skip
 """Fields a resumed run must keep (they shaped the dataset or the saved network)."""
 
