@@ -598,3 +598,18 @@ def test_toc_cache_is_in_the_user_cache_folder(tmp_path, monkeypatch) -> None:
         CflibLink(URI, probe=False).open()
     assert made["rw_cache"] == str(tmp_path / "cf_overtake" / "toc")
     assert (tmp_path / "cf_overtake" / "toc").is_dir()
+
+
+def test_a_lost_arming_request_is_sent_again_and_the_flight_goes_on() -> None:
+    rig = Rig()
+    requests = {"n": 0}
+
+    def first_lost(do_arm: bool) -> None:
+        requests["n"] += 1
+        if requests["n"] > 1:
+            rig._arming_request(do_arm)
+
+    rig.cf.supervisor.send_arming_request.side_effect = first_lost
+    result = _fly(rig)
+    assert result.outcome == Outcome.LANDED and result.policy_ticks > 0
+    assert requests["n"] == 2

@@ -84,3 +84,17 @@ def test_battery_with_room_for_the_sag_flies() -> None:
 def test_simulated_locked_supervisor_refuses_and_nothing_flies() -> None:
     with pytest.raises(ArmingRefusedError, match="restart the Crazyflie"):
         _fly(supervisor_locked=True)
+
+
+def test_fault_case_refused_on_the_floor_counts_as_safe() -> None:
+    from cf_overtake.hardware.faults import run_fault_case
+
+    result = run_fault_case(
+        GoToPolicy(),
+        make_scenario("seed"),
+        "none",
+        0,
+        CONFIG,
+        SimLinkConfig(realtime=False, supervisor_locked=True),
+    )
+    assert result.outcome == "refused" and result.ended == "refused" and result.safe

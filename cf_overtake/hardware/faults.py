@@ -12,8 +12,9 @@ frozen_estimator    the estimate stops changing from a random time on
 
 A case **ends safely** when, 3 s after the flight loop returned (time for the
 firmware's watchdog to act), the drone's motors are off and it rests on the floor,
-having either landed (a landing phase ended it) or been stopped (stop sequence or
-watchdog), and its true position never left the geofence box while the host was in
+having either landed (a landing phase ended it), been stopped (stop sequence or
+watchdog) or never taken off (the flight refused to arm: a lost arming request three
+times in a row), and its true position never left the geofence box while the host was in
 control (until the flight loop returned).
 
 After a link drop nothing the host sends arrives: the firmware flies the last
@@ -32,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from cf_overtake.envs.scenarios import Scenario
-from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
+from cf_overtake.hardware.flight import FlightConfig, FlightResult, Outcome, fly
+from cf_overtake.hardware.link import LinkError
 from cf_overtake.hardware.sim_link import FaultPlan, SimLink, SimLinkConfig
 from cf_overtake.hardware.supervisor import Geofence, SafetySupervisor, SupervisorConfig
 from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
@@ -86,7 +88,9 @@ class FaultCaseResult:
     :param fault_time_s: when it struck (link time, s), nan if it has no time.
     :param outcome: how the flight loop ended (``Outcome``).
     :param reason: why.
-    :param ended: "landed", "stopped" or "airborne" (motors still on or not on the floor).
+    :param ended: "landed", "stopped", "refused" (never took off: the flight refused to
+        arm or to take off, on the floor with the motors off) or "airborne" (motors
+        still on or not on the floor).
     :param safe: ended landed or stopped, on the floor, motors off, no breach.
     :param geofence_breach: the true position left the fence while the host was in control.
     :param breach_after_loop: it left the fence after the flight loop returned (the
@@ -130,6 +134,8 @@ def _ended(link: SimLink, outcome: Outcome, ground_z: float) -> str:
     on_floor = state[2] <= ground_z + 0.01 and float(np.linalg.norm(state[7:10])) < 0.05
     if link.motors_enabled or not on_floor:
         return "airborne"
+    if outcome is Outcome.REFUSED:
+        return "refused"
     return "landed" if outcome in (Outcome.LANDED, Outcome.LANDED_BLIND) else "stopped"
 
 
@@ -150,7 +156,12 @@ def run_fault_case(
     fence = Geofence.from_params(params)
     supervisor = SafetySupervisor(replace(SupervisorConfig.from_params(params), geofence=fence))
     with link:
-        result = fly(link, policy, scenario, flight_config, supervisor=supervisor, params=params)
+        try:
+            result = fly(
+                link, policy, scenario, flight_config, supervisor=supervisor, params=params
+            )
+        except LinkError as refused:  # refused before take-off (arming, battery ...)
+            result = FlightResult(Outcome.REFUSED, str(refused))
         loop_end_s = link.now()
         link.run_for(SETTLE_AFTER_S)
         times = np.array([t for t, _, _ in link.history])
@@ -203,7 +214,8 @@ def run_fault_campaign(
 def summary_table(results: list[FaultCaseResult]) -> str:
     """One row per fault: cases, safe, landed / stopped, breaches, reached, worst figures."""
     header = (
-        f"{'fault':<17}{'cases':>6}{'safe':>6}{'landed':>8}{'stopped':>9}{'airborne':>10}"
+        f"{'fault':<17}{'cases':>6}{'safe':>6}{'landed':>8}{'stopped':>9}{'refused':>9}"
+        f"{'airborne':>10}"
         f"{'breach':>8}{'after':>7}{'reached':>9}{'max|xy| m':>11}{'touch m/s':>11}"
     )
     lines = [header, "-" * len(header)]
@@ -213,6 +225,7 @@ def summary_table(results: list[FaultCaseResult]) -> str:
             f"{fault:<17}{len(rows):>6}{sum(r.safe for r in rows):>6}"
             f"{sum(r.ended == 'landed' for r in rows):>8}"
             f"{sum(r.ended == 'stopped' for r in rows):>9}"
+            f"{sum(r.ended == 'refused' for r in rows):>9}"
             f"{sum(r.ended == 'airborne' for r in rows):>10}"
             f"{sum(r.geofence_breach for r in rows):>8}"
             f"{sum(r.breach_after_loop for r in rows):>7}"

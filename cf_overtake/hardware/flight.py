@@ -212,10 +212,7 @@ class _Flight:
             if self.config.dry_run:
                 return self.dry_run()
             self._check_supervisor(before_arming=True)
-            self.link.arm()
-            self.armed = True
-            self.link.sleep_until(self.link.now() + self.config.arm_wait_s)
-            self._check_supervisor(before_arming=False)
+            self._arm()
             self.link.send_setpoint(ZERO_SETPOINT)  # unlock the thrust
             self.t0 = self.link.now()
             latest = self.link.latest_estimate()
@@ -227,6 +224,24 @@ class _Flight:
             self.send_stop()  # on every exit path once armed: stop, then notify
             self.finish()
         return self.result
+
+    def _arm(self) -> None:
+        """Ask to arm, wait, and check; a request lost on the way is sent again (up to
+        ``arming_attempts``); a refusal (locked, tumbled ...) ends the flight at once."""
+        attempts = self.config.arming_attempts
+        for attempt in range(1, attempts + 1):
+            self.link.arm()
+            self.armed = True
+            self.link.sleep_until(self.link.now() + self.config.arm_wait_s)
+            try:
+                self._check_supervisor(before_arming=False)
+                return
+            except ArmingRefusedError:
+                state = self.link.supervisor_state()
+                hard = state is not None and state.refusal_before_arming()
+                if hard or attempt == attempts:
+                    raise
+                logger.warning("not armed: sending the arming request again (%d)", attempt + 1)
 
     def _check_supervisor(self, before_arming: bool) -> None:
         """Refuse to go on if the firmware's supervisor will not (or did not) arm.

@@ -36,6 +36,8 @@ class Outcome(StrEnum):
     """Connection lost: stop/notify attempted, the firmware's watchdog takes over."""
     DRY_RUN = "dry_run"
     """Nothing was sent."""
+    REFUSED = "refused"
+    """Refused before take-off (supervisor, battery, estimate): nothing flew."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,8 @@ class FlightConfig:
     :param blind_descent_mps: descent speed of a landing without feedback (m/s).
     :param blind_brake_tilt_rad: tilt used to cancel the last known horizontal velocity (rad).
     :param arm_wait_s: wait after the arming request before unlocking (s), as cflib's examples.
+    :param arming_attempts: send the arming request this many times if the supervisor
+        does not report armed (a lost packet) before refusing (-).
     :param first_estimate_timeout_s: give up if no settled estimate arrives within this (s).
     :param settle_window_s: the estimate must stay still this long before arming (s).
     :param estimate_settle_m: ... within this range on each axis (m).
@@ -108,6 +112,7 @@ class FlightConfig:
     blind_descent_mps: float = 0.3
     blind_brake_tilt_rad: float = math.radians(6.0)
     arm_wait_s: float = 1.0
+    arming_attempts: int = 3
     first_estimate_timeout_s: float = 5.0
     settle_window_s: float = 0.5
     estimate_settle_m: float = 0.01
