@@ -1,0 +1,217 @@
+"""The arguments of ``scripts/fly.py`` (:class:`FlyArgs`) and their checks, all made
+before anything connects, loads or flies."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from cf_overtake.envs.scenarios import SCENARIO_NAMES
+
+__all__ = ["FlyArgs", "parse_seeds", "parse_faults", "check_output_path", "check_args"]
+
+
+@dataclass(frozen=True)
+class FlyArgs:
+    """Arguments of ``scripts/fly.py``.
+
+    :param policy: ``mpc``, ``nn`` or a path to a saved policy.
+    :param uri: Crazyflie URI; None = ``$CFLIB_URI`` or ``radio://0/80/2M/E7E7E7E7E7``.
+    :param sim: fly the simulated Crazyflie instead of the radio.
+    :param fast: in simulation, run as fast as possible instead of in real time.
+    :param dry_run: connect, log and print the setpoints; never command the motors.
+    :param scenario: one of the env's scenarios.
+    :param seed: seed of the scenario draw and of the simulation's noise.
+    :param control: the policy's control mode, ``attitude`` or ``rotor_speeds``; None =
+        the policy's own (as loaded), else the env's default.
+    :param json_path: write the summary as JSON here (``-`` = stdout).
+    :param out_dir: flight log, figure and summary go here; None = no files.
+    :param figures: draw the flight figure at the end.
+    :param live: draw the live terminal line.
+    :param policy_timeout_s: land if the target is not reached by then (s).
+    :param uplink_ms: simulated uplink latency tau_t (ms).
+    :param downlink_ms: simulated downlink latency tau_r (ms).
+    :param packet_loss: simulated packet loss each way for a single flight (-).
+    :param link_drop_at_s: simulated link drop at this time (s), single flight.
+    :param latency_spike_at_s: simulated +100 ms latency spike at this time (s), single flight.
+    :param freeze_estimator_at_s: simulated frozen estimator from this time (s), single flight.
+    :param faults: fault campaign: names (see ``cf_overtake.hardware.faults``) or ``all``.
+    :param seeds: seeds of the fault campaign.
+    :param param_timeout_s: longest wait for the parameter download and each
+        configuration step after connecting (s).
+    :param sim_offset_m: the simulated drone stands this far (x, y) from the start (m).
+    :param sim_mass_scale: its real mass over the model's (-).
+    :param sim_motor_scale: its rotors' thrust coefficient over the model's (-).
+    :param sim_locked: its supervisor starts Locked (an earlier flight's emergency stop).
+    :param sim_vbat_v: its battery at rest (V).
+    :param sim_vbat_sag_v: the battery's sag under the hover load (V).
+    :param sim_attempt_loss: virtual Crazyflie: loss of one radio attempt, each way (-);
+        the radio retries up to 3 times.
+    :param sim_silent_params: virtual Crazyflie: parameters whose reads it never answers.
+
+    Paths: ``--sim --fast`` (and ``--faults``) fly :class:`SimLink` (simulated time, as
+    fast as possible); ``--sim`` alone flies the virtual Crazyflie behind cflib with the
+    radio's :class:`CflibLink` (real time); without ``--sim``, the Crazyradio.
+    """
+
+    policy: str = "mpc"
+    uri: str | None = None
+    sim: bool = False
+    fast: bool = False
+    dry_run: bool = False
+    scenario: str = "seed"
+    seed: int = 0
+    control: str | None = None
+    json_path: str | None = None
+    out_dir: str | None = None
+    figures: bool = True
+    live: bool = True
+    policy_timeout_s: float = 15.0
+    uplink_ms: float = 5.0
+    downlink_ms: float = 10.0
+    packet_loss: float = 0.0
+    link_drop_at_s: float | None = None
+    latency_spike_at_s: float | None = None
+    freeze_estimator_at_s: float | None = None
+    faults: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    param_timeout_s: float = 5.0
+    sim_offset_m: tuple[float, float] = (0.0, 0.0)
+    sim_mass_scale: float = 1.0
+    sim_motor_scale: float = 1.0
+    sim_locked: bool = False
+    sim_vbat_v: float = 3.9
+    sim_vbat_sag_v: float = 0.0
+    sim_attempt_loss: float = 0.0
+    sim_silent_params: tuple[str, ...] = ()
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0-4"`` or ``"1,5,9"`` -> seeds; at least one."""
+    try:
+        if "-" in text.strip()[1:] and "," not in text:
+            low, high = (int(part) for part in text.split("-", 1))
+            seeds = tuple(range(low, high + 1))
+        else:
+            seeds = tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise ValueError(f"seeds must look like 0-4 or 1,5,9, got {text!r}") from None
+    if not seeds:
+        raise ValueError(f"seeds {text!r} give no seed; use e.g. 0-4 or 1,5,9")
+    return seeds
+
+
+def parse_faults(text: str) -> tuple[str, ...]:
+    """``"all"`` or a comma-separated list of fault names."""
+    from cf_overtake.hardware.faults import FAULT_NAMES
+
+    names = (
+        FAULT_NAMES
+        if text.strip() == "all"
+        else tuple(part.strip() for part in text.split(",") if part.strip())
+    )
+    unknown = [n for n in names if n not in FAULT_NAMES]
+    if unknown:
+        raise ValueError(f"unknown fault(s) {unknown}; choose from {list(FAULT_NAMES)} or all")
+    return names
+
+
+def check_output_path(path: str | None, *, directory: bool, what: str) -> None:
+    """Refuse, before anything flies, an output path that cannot be written.
+
+    :param path: the path (None = not asked for, ``-`` = stdout for a file).
+    :param directory: the path is a folder to create (else a file).
+    :param what: the option's name, for the message.
+    :raises ValueError: with the path and why.
+    """
+    if path is None or (path == "-" and not directory):
+        return
+    target = Path(path)
+    folder = target if directory else target.parent
+    if directory and target.exists() and not target.is_dir():
+        raise ValueError(f"{what} {path}: exists and is not a folder")
+    if not directory and target.is_dir():
+        raise ValueError(f"{what} {path}: is a folder; give a file name")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".fly-write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(
+            f"{what} {path}: cannot write there ({exc.strerror or exc}); choose another path"
+        ) from None
+
+
+def check_args(args: FlyArgs) -> None:
+    """Every argument and output path, before anything connects, loads or flies."""
+    if args.scenario not in SCENARIO_NAMES:
+        raise ValueError(f"unknown scenario {args.scenario!r}; choose from {list(SCENARIO_NAMES)}")
+    if args.control not in (None, "attitude", "rotor_speeds"):
+        raise ValueError(f"control must be attitude or rotor_speeds, got {args.control!r}")
+    if args.fast and not args.sim:
+        raise ValueError("--fast only makes sense with --sim")
+    if args.faults and not args.sim:
+        raise ValueError("fault injection runs in simulation: add --sim")
+    sim_only = (
+        args.packet_loss,
+        args.link_drop_at_s,
+        args.latency_spike_at_s,
+        args.freeze_estimator_at_s,
+    )
+    if not args.sim and any(v not in (None, 0.0) for v in sim_only):
+        raise ValueError("the fault options simulate the radio: add --sim")
+    for name, value in (("--uplink-ms", args.uplink_ms), ("--downlink-ms", args.downlink_ms)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} is a latency in ms, >= 0; got {value}")
+    if not (math.isfinite(args.policy_timeout_s) and args.policy_timeout_s > 0):
+        raise ValueError(
+            f"--policy-timeout is the policy's time to reach the target in s, > 0; "
+            f"got {args.policy_timeout_s}"
+        )
+    if not 0.0 <= args.packet_loss < 1.0:
+        raise ValueError(f"--packet-loss is a probability in [0, 1); got {args.packet_loss}")
+    for name, value in (
+        ("--link-drop-at", args.link_drop_at_s),
+        ("--latency-spike-at", args.latency_spike_at_s),
+        ("--freeze-estimator-at", args.freeze_estimator_at_s),
+    ):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} is a time in s, >= 0; got {value}")
+    sim_only_drone = (
+        args.sim_offset_m != (0.0, 0.0),
+        args.sim_mass_scale != 1.0,
+        args.sim_motor_scale != 1.0,
+        args.sim_locked,
+        args.sim_vbat_v != 3.9,
+        args.sim_vbat_sag_v != 0.0,
+        args.sim_attempt_loss != 0.0,
+        bool(args.sim_silent_params),
+    )
+    if not args.sim and any(sim_only_drone):
+        raise ValueError("the --sim-* options describe the simulated drone: add --sim")
+    if args.fast and (args.sim_attempt_loss or args.sim_silent_params):
+        raise ValueError(
+            "--sim-attempt-loss and --sim-silent-param are the virtual Crazyflie's "
+            "(--sim without --fast)"
+        )
+    for name, value in (
+        ("--sim-mass-scale", args.sim_mass_scale),
+        ("--sim-motor-scale", args.sim_motor_scale),
+    ):
+        if not (math.isfinite(value) and 0.5 <= value <= 2.0):
+            raise ValueError(f"{name} is a ratio to the model's, 0.5..2; got {value}")
+    if not 0.0 <= args.sim_attempt_loss < 1.0:
+        raise ValueError(
+            f"--sim-attempt-loss is a probability in [0, 1); got {args.sim_attempt_loss}"
+        )
+    if not (math.isfinite(args.param_timeout_s) and args.param_timeout_s > 0):
+        raise ValueError(f"--param-timeout is in s, > 0; got {args.param_timeout_s}")
+    if args.faults and not args.seeds:
+        raise ValueError("--seeds gives no seed: the campaign would have 0 cases (e.g. 0-4)")
+    if args.faults and args.out_dir is not None:
+        raise ValueError("--out is for a single flight; a campaign writes --json")
+    check_output_path(args.out_dir, directory=True, what="--out")
+    check_output_path(args.json_path, directory=False, what="--json")
