@@ -1,10 +1,14 @@
 """One flight, the same on the radio and in the simulator.
 
-    connect (the caller's ``with link:``) -> first estimate -> battery check -> arm
+    connect (the caller's ``with link:``) -> first estimate -> battery check (with
+    the sag under load) -> the firmware supervisor's state (refuse if locked, tumbled,
+    crashed ...) -> arm -> the supervisor says armed (the request again if lost)
     -> one zero-thrust setpoint (unlocks the thrust) -> take off to the scenario's start
-    (the report's hover at z = 0.5 m) -> hand over to the policy at 50 Hz
-    -> on success, timeout or Ctrl-C: land -> ``send_stop_setpoint`` then
-    ``send_notify_setpoint_stop`` -> (the caller closes the link)
+    (the report's hover at z = 0.5 m) within a budget from the planned path, learning
+    the hover thrust -> hand over to the policy at 50 Hz (its thrust scaled by the
+    hover thrust learnt) -> on success, timeout or Ctrl-C: land
+    -> ``send_stop_setpoint`` then ``send_notify_setpoint_stop`` -> (the caller closes
+    the link)
 
 The stop sequence is sent on every exit path once the drone is armed: a normal
 landing, a safety stop, an exception anywhere, a second Ctrl-C. The
