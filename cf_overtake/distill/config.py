@@ -90,15 +90,18 @@ class DistillConfig:
     features: str = "canonical"
     """The student's input: ``canonical`` (the observation in the ego's heading frame,
     cf_overtake.policies.canonical) or ``observation`` (the raw observation)."""
+    symmetry_augment: bool = True
+    """Train on every label and its three images under the airframe's symmetries (mirror,
+    turn, both; cf_overtake.policies.symmetry): 4x the labels, canonical features only."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the actor (and of the critic)."""
     learning_rate: float = 1e-3
     """Adam's step size at the start of every iteration's training (cosine to 1/10)."""
     batch_size: int = 512
     """Minibatch size (samples)."""
-    epochs_per_iteration: int = 8
-    """Passes over the aggregated dataset after each iteration."""
-    final_epochs: int = 40
+    epochs_per_iteration: int = 4
+    """Passes over the aggregated dataset (with its symmetric images) after each iteration."""
+    final_epochs: int = 20
     """Passes after the last iteration."""
     holdout_every: int = 10
     """Every n-th episode is held out of training to measure the action error."""
@@ -161,6 +164,12 @@ class DistillConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not isinstance(self.symmetry_augment, bool):
+            raise ValueError(
+                f"symmetry_augment must be true or false, got {self.symmetry_augment!r}"
+            )
+        if self.symmetry_augment and self.features != "canonical":
+            raise ValueError("symmetry_augment needs features='canonical'")
         if self.features not in ("canonical", "observation"):
             raise ValueError(
                 f"features must be 'canonical' or 'observation', got {self.features!r}"

@@ -72,6 +72,19 @@ def feature_matrix(config: DistillConfig, observations: np.ndarray) -> np.ndarra
     return np.asarray(observations, dtype=np.float32)
 
 
+def training_pairs(
+    config: DistillConfig, observations: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Features and expert actions to train on: the rows, and with ``symmetry_augment``
+    their images under the airframe's symmetries (4x the rows)."""
+    features = feature_matrix(config, observations)
+    if config.symmetry_augment:
+        from cf_overtake.policies.symmetry import augment
+
+        return augment(features, actions, config.control)
+    return features, np.asarray(actions, dtype=np.float32)
+
+
 def training_env(config: DistillConfig, n_envs: int = 1) -> Any:
     """A DummyVecEnv over the rollout scenarios (PPO wants an env to be built)."""
     import gymnasium as gym
@@ -105,9 +118,8 @@ def make_student_model(config: DistillConfig, data: Dataset) -> Any:
     from cf_overtake.policies.student_network import normalizer_stats, student_policy_kwargs
 
     train, _ = data.split(config.holdout_every)
-    mean, std = normalizer_stats(
-        feature_matrix(config, data.observations[train]), std_floor(config.features)
-    )
+    features, _ = training_pairs(config, data.observations[train], data.actions[train])
+    mean, std = normalizer_stats(features, std_floor(config.features))
     torch.manual_seed(config.seed)
     model = PPO(
         "MlpPolicy",
@@ -154,7 +166,9 @@ def train_student(
     """Regress the policy's mean action on the expert's (MSE), Adam with a cosine step size.
 
     The features of the whole dataset are computed once (the extractor's canonical frame
-    has no parameters), and the actor's layers are trained on them.
+    has no parameters), with their symmetric images if ``symmetry_augment``, and the
+    actor's layers are trained on them (normalised as the extractor does). The held-out
+    error is measured on the held-out rows as they are.
 
     :returns: ``train_mse`` and ``holdout_mse`` per epoch, wall time.
     """
@@ -163,13 +177,13 @@ def train_student(
     torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines (~20x slower)
     train, held = data.split(config.holdout_every)
     extractor = policy.pi_features_extractor
-
-    def features(mask: np.ndarray) -> torch.Tensor:
-        with torch.no_grad():
-            return extractor(torch.as_tensor(data.observations[mask]))
-
-    x, xh = features(train), features(held)
-    y, yh = torch.as_tensor(data.actions[train]), torch.as_tensor(data.actions[held])
+    mean, inv_std = extractor.mean.detach(), extractor.inv_std.detach()
+    f_train, a_train = training_pairs(config, data.observations[train], data.actions[train])
+    x = (torch.as_tensor(f_train) - mean) * inv_std
+    y = torch.as_tensor(a_train)
+    with torch.no_grad():
+        xh = extractor(torch.as_tensor(data.observations[held]))
+    yh = torch.as_tensor(data.actions[held])
 
     def actor(f: torch.Tensor) -> torch.Tensor:
         return policy.action_net(policy.mlp_extractor.forward_actor(f))
