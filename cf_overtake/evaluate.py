@@ -1,5 +1,5 @@
-"""Evaluate a policy on CfOvertake-v0: episodes in parallel over processes, metrics,
-figures and a video of a representative episode.
+"""Evaluate a policy on CfOvertake-v0: episodes in parallel (local processes or Ray,
+cf_overtake.parallel), metrics, figures and a video of a representative episode.
 
 Nothing finished is lost: every argument and output path is checked before the first
 episode; the JSON is rewritten after every episode (``"complete": false`` until the
@@ -13,12 +13,10 @@ The evaluator talks to the policy only through :class:`cf_overtake.policies.Poli
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
-import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cf_overtake.jsonio import to_jsonable, write_json
+from cf_overtake.parallel import Executor, ExecutorSpec, TaskFailure
 
 __all__ = [
     "EvalConfig",
@@ -82,10 +81,14 @@ class EvalConfig:
     :param scenario: env scenario name.
     :param episodes: number of episodes.
     :param seed: first episode seed; episode i uses seed + i.
-    :param workers: processes (default: the machine's cores, at most the episodes).
+    :param workers: processes or Ray actors (default: the machine's cores, or the Ray
+        cluster's CPUs; at most the episodes). 1 with the pool: in this process.
     :param env_options: env keyword arguments (delay, randomisation, control, ...).
     :param policy_options: e.g. ``{"obstacle_prediction": "privileged"}``.
     :param max_steps: episode length cap (steps); None: the registration's TimeLimit.
+    :param backend: ``pool`` (local processes) or ``ray`` (see cf_overtake.parallel).
+    :param ray_address: a Ray cluster to join (implies ``ray``); None: ``$RAY_ADDRESS``
+        or a local Ray.
     """
 
     policy: str = "mpc"
@@ -96,6 +99,8 @@ class EvalConfig:
     env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
     policy_options: dict[str, Any] = field(default_factory=dict)
     max_steps: int | None = None
+    backend: str = "pool"
+    ray_address: str | None = None
 
     def check(self) -> None:
         """Raise ``ValueError`` naming the first bad field (cheap: nothing is built)."""
@@ -109,6 +114,11 @@ class EvalConfig:
             raise ValueError("env_options must be a dict of env arguments (scenario apart)")
         if not isinstance(self.policy_options, dict):
             raise ValueError(f"policy_options must be a dict, got {self.policy_options!r}")
+        self.executor_spec()
+
+    def executor_spec(self) -> ExecutorSpec:
+        """Where the episodes run (``ValueError`` for an unknown backend)."""
+        return ExecutorSpec(self.backend, self.workers, self.ray_address)  # type: ignore[arg-type]
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of the env."""
@@ -237,48 +247,18 @@ def run_episode(
     )
 
 
-# ---------------------------------------------------------------- worker processes
-_WORKER: dict[str, Any] = {}
+# ---------------------------------------------------------------- workers
+def _build_worker(config: EvalConfig) -> Callable[[int], EpisodeResult]:
+    """A worker's env and policy, built once; the function that flies one seed on them
+    (the task of cf_overtake.parallel: a seed, with this config's scenario, policy and
+    env options)."""
+    env = _make_env(config)
+    policy = _make_policy(config, env)
 
+    def episode(seed: int) -> EpisodeResult:
+        return run_episode(env, policy, seed)
 
-def _worker_init(config: EvalConfig) -> None:
-    # Ctrl-C reaches the whole process group: the parent handles it (and terminates the
-    # workers); a worker would only print a traceback from inside the solver.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
-    _WORKER["env"] = _make_env(config)
-    _WORKER["policy"] = _make_policy(config, _WORKER["env"])
-
-
-def _worker_episode(seed: int) -> EpisodeResult:
-    return run_episode(_WORKER["env"], _WORKER["policy"], seed)
-
-
-def _episodes(config: EvalConfig, seeds: list[int]) -> Iterator[EpisodeResult]:
-    """The episodes' results as they finish (in parallel: in the order they finish)."""
-    workers = config.workers or min(os.cpu_count() or 1, len(seeds))
-    if workers <= 1:
-        env = _make_env(config)
-        policy = _make_policy(config, env)
-        try:
-            for s in seeds:
-                yield run_episode(env, policy, s)
-        finally:
-            env.close()
-        return
-    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(config,))
-    try:
-        yield from pool.imap_unordered(_worker_episode, seeds)
-        pool.close()
-    finally:
-        pool.terminate()  # Ctrl-C or an error: no worker is left running
-        pool.join()
+    return episode
 
 
 # ---------------------------------------------------------------- metrics
@@ -398,6 +378,8 @@ def evaluate(
     :raises EvaluationInterrupted: on Ctrl-C, after the finished episodes were written.
     """
     config.check()
+    spec = config.executor_spec()
+    spec.check()  # Ray missing or an address that does not answer: before anything runs
     check_output_paths(json_path, plots_dir, video_path)
     json_path = Path(json_path) if json_path is not None else None
     t0 = time.perf_counter()
@@ -408,12 +390,15 @@ def evaluate(
     budget_ms = 1e3 * float(config.env_options.get("control_dt_s", 0.02))
     header = {"config": _plain(asdict(config)), "episodes_planned": config.episodes}
 
+    failures: list[TaskFailure] = []
+
     def report(results: list[EpisodeResult], **state: Any) -> dict[str, Any]:
         ordered = sorted(results, key=lambda r: r.seed)
         return {
             **state,
             **aggregate(ordered, budget_ms),
             **header,
+            "episodes_failed": _failed_tasks(failures),
             "wall_time_s": time.perf_counter() - t0,
             "per_episode": [r.summary() for r in ordered],
         }
@@ -426,15 +411,23 @@ def evaluate(
     save(report(results, complete=False))
     bar = tqdm(total=len(seeds), desc=f"{config.policy} on {config.scenario}", unit="ep",
                disable=not progress)  # fmt: skip
+    executor = Executor(partial(_build_worker, config), spec)
     try:
-        for result in _episodes(config, seeds):
-            results.append(result)
+        for outcome in executor.map(seeds):
+            if isinstance(outcome, TaskFailure):
+                failures.append(outcome)
+                bar.set_postfix(failed=len(failures))
+            else:
+                results.append(outcome)
             save(report(results, complete=False))
             bar.update()
     except KeyboardInterrupt:
         bar.close()
+        executor.close()
         save(report(results, complete=False, interrupted=True))
         raise EvaluationInterrupted(len(results), json_path) from None
+    finally:
+        executor.close()
     bar.close()
     metrics = report(results, complete=True)
     if plots_dir is not None or video_path is not None:
@@ -442,6 +435,14 @@ def evaluate(
         _representative(config, seeds[0], plots_dir, video_path)
     save(metrics)
     return metrics
+
+
+def _failed_tasks(failures: list[TaskFailure]) -> list[dict[str, Any]]:
+    """Episodes without a result (their worker died twice, or they raised), by seed,
+    with the last line of the error."""
+    rows = [{"seed": int(f.task), "attempts": f.attempts,
+             "error": (f.error.strip().splitlines() or [""])[-1]} for f in failures]  # fmt: skip
+    return sorted(rows, key=lambda r: r["seed"])
 
 
 def _plain(value: Any) -> Any:

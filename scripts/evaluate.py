@@ -4,6 +4,7 @@
 python scripts/evaluate.py --policy mpc --scenario seed --episodes 50 --json out.json
 python scripts/evaluate.py --policy nn --scenario overtake --episodes 50 --video ep.mp4
 python scripts/evaluate.py --compare mpc nn --scenario overtake --video side_by_side.mp4
+python scripts/evaluate.py --policy mpc --episodes 400 --ray-address 10.0.0.5:6379  # a Ray cluster
 """
 
 from __future__ import annotations
@@ -76,6 +77,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_at_least(1),
         default=cfg("workers"),
         help="processes (default: cores)",
+    )
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help="run the episodes on Ray: a local Ray, or $RAY_ADDRESS's cluster if set",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=cfg("ray_address"),
+        metavar="ADDRESS",
+        help="join this Ray cluster (host:port from `ray start --head`; implies --ray)",
     )
     p.add_argument("--json", type=Path, help="write the metrics here (after every episode)")
     p.add_argument("--plots", type=Path, help="folder for figures of the first episode")
@@ -171,6 +183,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202
         args.workers,
         env_options,
         policy_options,
+        backend="ray" if args.ray or args.ray_address else "pool",
+        ray_address=args.ray_address,
     )
 
 
@@ -179,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     130: interrupted, with the finished episodes in --json)."""
     args = build_parser().parse_args(argv)
     from cf_overtake.evaluate import EvaluationInterrupted, evaluate
+    from cf_overtake.parallel import WorkerStartError
 
     config = _config(args)
     if args.compare:
@@ -194,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except WorkerStartError as e:
+        print(f"error: {e}".splitlines()[0], file=sys.stderr)
+        return 1
     except EvaluationInterrupted as e:
         where = (
             f"; the {e.episodes_done} finished episode(s) are in {e.json_path}"
@@ -209,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(summary, indent=2))
     if metrics.get("note"):
         print(f"note: {metrics['note']}")
+    for failed in metrics["episodes_failed"]:
+        print(f"episode seed {failed['seed']} failed: {failed['error']}", file=sys.stderr)
     for what, path in (("metrics", args.json), ("figures", args.plots), ("video", args.video)):
         if path:
             print(f"{what}: {path}")
