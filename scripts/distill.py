@@ -6,6 +6,7 @@
     python scripts/distill.py --install             # ... and copy it into agents/
     python scripts/distill.py --quick               # ~20 s (tests)
     python scripts/distill.py --large --workers 16  # more data, bigger net (more cores)
+    python scripts/distill.py --large --workers 64 --ray-address 10.0.0.5:6379  # a Ray cluster
     python scripts/distill.py --resume runs/distill-X --iterations 12   # extend a run
     python scripts/distill.py --install-from runs/distill-X             # ship a finished run
     python scripts/distill.py --finetune-steps 50000  # PPO from the distilled student
@@ -98,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--install", action="store_true", help="copy the result into agents/")
     p.add_argument("--install-from", type=Path, metavar="RUN_DIR",
                    help="only copy this finished run into agents/")  # fmt: skip
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help="rollouts and evaluations on Ray: a local Ray, or $RAY_ADDRESS's cluster if set "
+        "(same as --backend ray)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     docs = _field_docs(DistillConfig)
     hints = typing.get_type_hints(DistillConfig)
@@ -145,6 +152,8 @@ def _config(args: argparse.Namespace) -> tuple[object, Path, bool]:
         if base_env is None:
             base_env = (quick_config() if args.quick else DistillConfig()).env_options
         overrides["env_options"] = {**base_env, "control": args.control}
+    if args.ray:
+        overrides["backend"] = "ray"
     if args.quick and args.large:
         raise ValueError("--quick and --large exclude each other")
     if args.resume is not None:
@@ -155,9 +164,11 @@ def _config(args: argparse.Namespace) -> tuple[object, Path, bool]:
         saved = Manifest.load(args.resume).config
         config = replace(saved, **overrides)
         check_resume(args.resume, config)
+        config.executor_spec().check()
         return config, args.resume, True
     preset = quick_config if args.quick else large_config if args.large else DistillConfig
     config = preset(**overrides)
+    config.executor_spec().check()  # Ray missing, or an address that does not answer
     stamp = time.strftime("%Y%m%d-%H%M%S")
     kind = "quick-" if args.quick else "large-" if args.large else ""
     run_dir = args.run_dir or REPO / "runs" / f"distill-{kind}{stamp}"
@@ -186,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     figures; exit code (2: bad arguments, 130: interrupted)."""
     args = build_parser().parse_args(argv)
     from cf_overtake.distill import distill, install
+    from cf_overtake.distill.rollouts import RolloutsFailedError
+    from cf_overtake.parallel import WorkerStartError
 
     if args.install_from is not None:
         try:
@@ -202,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
         card = distill(config, run_dir, resume=resume, progress=not args.quiet)
     except (ValueError, FileNotFoundError, FileExistsError) as e:
         return _fail(str(e))
+    except (WorkerStartError, RolloutsFailedError) as e:
+        print(f"error: {e}".splitlines()[0], file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished iterations are saved in {run_dir}; continue with "
               f"`python scripts/distill.py --resume {run_dir}`", file=sys.stderr)  # fmt: skip

@@ -116,6 +116,7 @@ def test_a_worker_that_cannot_start_is_an_error_not_a_retry() -> None:
         _run_all(ex, [("square", 1)] * 3)
 
 
+@pytest.mark.slow
 def test_ctrl_c_kills_the_running_tasks_and_the_workers_restart_next_time(
     tmp_path: Path,
 ) -> None:
@@ -193,23 +194,44 @@ def test_pool_and_ray_give_identical_episodes_on_a_short_evaluation(local_ray) -
 
 
 # ---------------------------------------------------------------- bad addresses
+@pytest.mark.parametrize("script", ["evaluate", "distill"])
 @pytest.mark.parametrize(
     ("address", "message"),
     [("127.0.0.1:1", "does not answer"), ("head-node", "not host:port"),
      ("ray://:10001", "not host:port")],
 )  # fmt: skip
 def test_a_bad_ray_address_is_one_line_and_exit_2_before_anything_runs(
-    address: str, message: str, load_script, capsys, tmp_path: Path
+    script: str, address: str, message: str, load_script, capsys, tmp_path: Path
 ) -> None:
-    out = tmp_path / "m.json"
-    argv = ["--episodes", "1", "--ray-address", address, "--json", str(out), "--quiet"]
+    out = tmp_path / "out"
+    where = ["--json", str(out)] if script == "evaluate" else ["--quick", "--run-dir", str(out)]
+    argv = ["--ray-address", address, "--quiet", *where]
     t0 = time.perf_counter()
-    assert load_script("evaluate").main(argv) == 2
+    assert load_script(script).main(argv) == 2
     elapsed = time.perf_counter() - t0
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1, err
-    assert not out.exists()  # nothing ran
+    assert not out.exists()  # nothing ran, nothing was written
     assert elapsed < 30  # refused by the connection check, not after Ray's own retries
+
+
+@pytest.mark.slow
+def test_distillation_rollouts_are_the_same_records_on_ray_as_in_process(local_ray) -> None:
+    import numpy as np
+
+    from cf_overtake.distill import RolloutPool, collect, quick_config
+
+    def records(**kw: object) -> list:
+        config = quick_config(episodes_per_iteration=3, max_episode_steps=15, **kw)
+        with RolloutPool(config) as pool:
+            return collect(pool, config, 0, None, progress=False)
+
+    inline, ray = records(workers=1), records(workers=2, backend="ray")
+    assert [r.seed for r in inline] == [r.seed for r in ray] and len(inline) == 3
+    for a, b in zip(inline, ray, strict=True):
+        for name in ("observations", "expert_actions", "label_ok", "expert_applied"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert (a.family, a.steps, a.min_separation_m) == (b.family, b.steps, b.min_separation_m)
 
 
 def test_ray_address_from_the_environment_is_checked_too(monkeypatch) -> None:

@@ -9,6 +9,7 @@ from typing import Any
 
 from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.scenarios import SCENARIO_NAMES
+from cf_overtake.parallel import ExecutorSpec
 
 __all__ = [
     "DistillConfig",
@@ -86,7 +87,12 @@ class DistillConfig:
     seed: int = 0
     """Seed of the network's initialisation and of the minibatch order."""
     workers: int = 2
-    """Rollout / evaluation processes (1: in this process)."""
+    """Rollout / evaluation processes or Ray actors (1 with the pool: in this process)."""
+    backend: str = "pool"
+    """Where rollouts and evaluations run: ``pool`` (processes on this machine) or
+    ``ray`` (a local Ray, or $RAY_ADDRESS's cluster; cf_overtake.parallel)."""
+    ray_address: str | None = None
+    """A Ray cluster to join (host:port from ``ray start --head``); implies ``ray``."""
     features: str = "canonical"
     """The student's input: ``canonical`` (the observation in the ego's heading frame,
     cf_overtake.policies.canonical) or ``observation`` (the raw observation)."""
@@ -198,6 +204,7 @@ class DistillConfig:
                 f"got {self.env_options.get('control')!r}"
             ) from None
         self._check_seed_ranges()
+        self.executor_spec()  # an unknown backend: ValueError
 
     def _check_seed_ranges(self) -> None:
         lo, hi = self.seed_base, self.seed_base + 10_000 * (self.iterations + 1000)
@@ -214,6 +221,10 @@ class DistillConfig:
                     f"{a} seeds [{a0}, {a1}) overlap the {b} seeds [{b0}, {b1}): move "
                     "eval_seed, validation_seed or seed_base"
                 )
+
+    def executor_spec(self) -> ExecutorSpec:
+        """Where the rollouts and evaluations run."""
+        return ExecutorSpec(self.backend, self.workers, self.ray_address)  # type: ignore[arg-type]
 
     @property
     def control(self) -> ControlMode:

@@ -37,7 +37,8 @@ def _evaluate(
     cfg = EvalConfig(
         policy=policy, scenario=scenario, episodes=episodes, seed=seed,
         workers=config.workers, env_options=dict(config.env_options),
-        policy_options=dict(policy_options or {}),
+        policy_options=dict(policy_options or {}), backend=config.backend,
+        ray_address=config.ray_address,
     )  # fmt: skip
     return evaluate(cfg, progress=progress)
 

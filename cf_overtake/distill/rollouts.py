@@ -1,17 +1,18 @@
 """DAgger rollouts: the mixture policy flies, the expert labels every visited state.
 
-Rollouts run in parallel over spawned processes; each builds one env and one labelling
-expert once and flies many episodes. The student travels to them as NumPy weights (no
-torch in the workers).
+Rollouts run on the executor of cf_overtake.parallel (local processes, or Ray with
+``backend="ray"`` / ``ray_address``); each worker builds one env and one labelling expert
+once and flies many episodes. The student travels to them as NumPy weights (no torch in
+the workers).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from tqdm.auto import tqdm
 
 from cf_overtake.distill.config import DistillConfig, beta_schedule
 from cf_overtake.dynamics import RATE
+from cf_overtake.parallel import Backend, Executor, TaskFailure
 from cf_overtake.policies.student import StudentNetwork
 
 __all__ = [
@@ -29,6 +31,7 @@ __all__ = [
     "make_expert",
     "rollout_tasks",
     "collect",
+    "RolloutsFailedError",
 ]
 
 
@@ -175,64 +178,67 @@ def make_expert(config: DistillConfig) -> Any:
     return iterated_expert(expert, config.label_iterations, env, **changes)
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _worker_init(config: DistillConfig) -> None:
+def _build_worker(
+    config: DistillConfig, own_process: bool
+) -> Callable[[RolloutTask], EpisodeRecord]:
+    """A worker's env and labelling expert, built once; the function that flies one
+    rollout on them."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    # acados prints failed QPs from C straight to fd 1 (the label is then dropped as not
-    # "ok"); the workers have nothing else to say there.
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.close(devnull)
-    _WORKER["env"] = make_env(config)
-    _WORKER["expert"] = make_expert(config)
+    if own_process:
+        # acados prints failed QPs from C straight to fd 1 (the label is then dropped as
+        # not "ok"); a worker process has nothing else to say there.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+    env, expert = make_env(config), make_expert(config)
+
+    def rollout(task: RolloutTask) -> EpisodeRecord:
+        return run_rollout(env, expert, task)
+
+    return rollout
 
 
-def _worker_rollout(task: RolloutTask) -> EpisodeRecord:
-    return run_rollout(_WORKER["env"], _WORKER["expert"], task)
+class RolloutsFailedError(RuntimeError):
+    """No rollout of an iteration came back (each failure names its seed)."""
 
 
 class RolloutPool:
-    """Worker processes (spawned), each with one env and one expert, kept for a whole run.
+    """Workers, each with one env and one expert, kept for a whole run: processes on
+    this machine (``config.workers``; 1: in this process) or Ray actors
+    (``config.backend == "ray"`` or ``config.ray_address``).
 
-    :param config: the run (its ``workers``, env and expert).
+    :param config: the run (its ``workers``, ``backend``, ``ray_address``, env, expert).
+    :ivar failures: the rollouts that came back without a record (worker died twice,
+        or the rollout raised), over the pool's life.
     """
 
     def __init__(self, config: DistillConfig) -> None:
         self.config = config
-        self._pool: ProcessPoolExecutor | None = None
-        self._local: tuple[Any, Any] | None = None
-        if config.workers > 1:
-            self._pool = ProcessPoolExecutor(
-                config.workers, mp_context=mp.get_context("spawn"),
-                initializer=_worker_init, initargs=(config,),
-            )  # fmt: skip
-        else:
-            self._local = (make_env(config), make_expert(config))
+        spec = config.executor_spec()
+        own_process = not (spec.backend is Backend.POOL and config.workers == 1)
+        self._executor: Executor | None = Executor(partial(_build_worker, config, own_process),
+                                                   spec)  # fmt: skip
+        self.failures: list[TaskFailure] = []
 
     def map(self, tasks: list[RolloutTask]) -> Iterator[EpisodeRecord]:
-        """The tasks' records, in completion order."""
-        if self._pool is None:
-            assert self._local is not None
-            env, expert = self._local
-            for task in tasks:
-                yield run_rollout(env, expert, task)
-            return
-        futures = [self._pool.submit(_worker_rollout, t) for t in tasks]
-        try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        finally:
-            for fut in futures:
-                fut.cancel()
+        """The tasks' records, in completion order; a rollout without a record goes to
+        :attr:`failures` (and a warning naming its seed)."""
+        if self._executor is None:
+            raise RuntimeError("the RolloutPool is closed")
+        for outcome in self._executor.map(tasks):
+            if isinstance(outcome, TaskFailure):
+                self.failures.append(outcome)
+                error = (outcome.error.strip().splitlines() or [""])[-1]
+                warnings.warn(f"rollout seed {outcome.task.seed} failed after "
+                              f"{outcome.attempts} attempt(s): {error}", stacklevel=2)  # fmt: skip
+                continue
+            yield outcome
 
     def close(self) -> None:
         """Stop the workers."""
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
-        self._local = None
+        if self._executor is not None:
+            self._executor.close()
+            self._executor = None
 
     def __enter__(self) -> RolloutPool:
         return self
@@ -262,7 +268,11 @@ def collect(
     progress: bool = True,
 ) -> list[EpisodeRecord]:
     """All rollouts of one iteration, sorted by episode (the same records whatever the
-    number of workers: each episode's randomness comes from its own seed)."""
+    backend and number of workers: each episode's randomness comes from its own seed).
+    Rollouts that failed are left out (``pool.failures`` names them).
+
+    :raises RolloutsFailedError: none came back.
+    """
     tasks = rollout_tasks(config, iteration, student)
     bar = tqdm(total=len(tasks), desc=f"DAgger {iteration} rollouts (beta {tasks[0].beta:.2f})",
                unit="ep", disable=not progress)  # fmt: skip
@@ -275,4 +285,10 @@ def collect(
                             samples=sum(r.steps for r in records))  # fmt: skip
     finally:
         bar.close()
+    if not records:
+        seeds = [f.task.seed for f in pool.failures[-len(tasks) :]]
+        last = pool.failures[-1].error.strip().splitlines()[-1] if pool.failures else ""
+        raise RolloutsFailedError(
+            f"DAgger {iteration}: every rollout failed (seeds {seeds}): {last}"
+        )
     return sorted(records, key=lambda r: r.episode)
