@@ -55,6 +55,9 @@ def _toy_worker(marker_dir: str | None = None, fail_to_start: bool = False):  # 
                 return "survived"
             case "die":
                 os._exit(3)
+            case "add_in_place":  # n: an array, written in place (a network's buffers)
+                n += 1
+                return n
             case "sleep":
                 (Path(str(marker_dir)) / f"sleeping-{os.getpid()}").write_text("")
                 time.sleep(n)
@@ -171,6 +174,17 @@ def test_ray_retries_a_task_whose_actor_died_once_then_fails_it(local_ray, tmp_p
     assert failures[0].attempts == MAX_ATTEMPTS
     assert after == [(16, True)]
     assert local_ray.is_initialized()  # a Ray it did not start is left running
+
+
+@pytest.mark.slow
+def test_ray_tasks_and_records_hold_writable_arrays_like_the_pools(local_ray) -> None:
+    import numpy as np
+
+    with Executor(_toy_worker, ExecutorSpec("ray", 1)) as ex:
+        (out,) = _run_all(ex, [("add_in_place", np.zeros(3))])
+    assert not isinstance(out, TaskFailure), out.error
+    out += 1  # the record is writable too
+    assert out.tolist() == [2.0, 2.0, 2.0]
 
 
 @pytest.mark.slow

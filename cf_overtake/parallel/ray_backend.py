@@ -8,6 +8,7 @@ policy from it, and the acados solver in the node's own cache on first use.
 
 from __future__ import annotations
 
+import copy
 import logging
 import os
 import traceback
@@ -44,7 +45,10 @@ class _Actor:
     def run(self, index: int, task: Any) -> tuple[str, int, Any]:
         """One task: ``(DONE, index, result)`` or ``(RAISED, index, traceback)``."""
         try:
-            return EventKind.DONE, index, self._run(task)
+            # Ray hands NumPy arrays over read-only (zero copy from its object store);
+            # a task's arrays (e.g. a student's weights) are the worker's own, as with
+            # the pool's pickles.
+            return EventKind.DONE, index, self._run(copy.deepcopy(task))
         except Exception:
             return EventKind.RAISED, index, traceback.format_exc()
 
@@ -135,7 +139,7 @@ class RayBackend:
                 events.append(Event(worker, kind, None, value))
             else:
                 kind, index, payload = value
-                events.append(Event(worker, kind, index, payload))
+                events.append(Event(worker, kind, index, copy.deepcopy(payload)))  # writable
         return events
 
     def stop_worker(self, worker: int) -> None:
