@@ -120,6 +120,10 @@ def make_student_model(config: DistillConfig, data: Dataset) -> Any:
     train, _ = data.split(config.holdout_every)
     features, _ = training_pairs(config, data.observations[train], data.actions[train])
     mean, std = normalizer_stats(features, std_floor(config.features))
+    if not config.previous_action_input:  # inputs scaled by 1/inf = 0: never read
+        prev = slice(20, 24) if config.features == "canonical" else OBS_PREV_ACTION
+        mean[prev] = [0.0] * 4
+        std[prev] = [math.inf] * 4
     torch.manual_seed(config.seed)
     model = PPO(
         "MlpPolicy",
