@@ -102,6 +102,10 @@ class DistillConfig:
     shortcut of imitation learning): measured offline on one DAgger dataset of 244k
     labels, 100 held-out mixed episodes, success 54 % with it and 60 % without. Off, its
     first-layer weights for those inputs are zero (std = inf in the normaliser)."""
+    proximity_weight: float = 0.0
+    """Extra loss weight of the labels near the other drone: a label's weight is
+    1 + proximity_weight * clip((0.35 - d) / (0.35 - 3d), 0, 1), d the drones' distance
+    (m): the avoidance manoeuvres are rare among the labels and sharp."""
     symmetry_augment: bool = True
     """Train on every label and its three images under the airframe's symmetries (mirror,
     turn, both; cf_overtake.policies.symmetry): 4x the labels, canonical features only."""
@@ -172,6 +176,9 @@ class DistillConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+        if not (isinstance(self.proximity_weight, int | float) and self.proximity_weight >= 0
+                and math.isfinite(self.proximity_weight)):  # fmt: skip
+            raise ValueError(f"proximity_weight must be >= 0, got {self.proximity_weight!r}")
         for name in ("learning_rate", "finetune_learning_rate"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):

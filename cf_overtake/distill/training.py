@@ -72,6 +72,17 @@ def feature_matrix(config: DistillConfig, observations: np.ndarray) -> np.ndarra
     return np.asarray(observations, dtype=np.float32)
 
 
+def label_weights(config: DistillConfig, observations: np.ndarray) -> np.ndarray:
+    """Per-label loss weights (n,): 1, plus ``proximity_weight`` ramping in from 0.35 m to
+    the keep-out radius 3d between the drones."""
+    from cf_overtake.params import DEFAULT_PARAMS
+
+    d = np.linalg.norm(np.asarray(observations)[:, OBS_OBST_REL_POS], axis=1)
+    keep_out = DEFAULT_PARAMS.safety_radius_m
+    ramp = np.clip((0.35 - d) / (0.35 - keep_out), 0.0, 1.0)
+    return (1.0 + config.proximity_weight * ramp).astype(np.float32)
+
+
 def training_pairs(
     config: DistillConfig, observations: np.ndarray, actions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +196,10 @@ def train_student(
     f_train, a_train = training_pairs(config, data.observations[train], data.actions[train])
     x = (torch.as_tensor(f_train) - mean) * inv_std
     y = torch.as_tensor(a_train)
+    weights = label_weights(config, data.observations[train])
+    copies = len(a_train) // max(len(weights), 1)  # the symmetric images share the weight
+    wt = torch.as_tensor(np.tile(weights, copies))
+    wt = wt / wt.mean()
     with torch.no_grad():
         xh = extractor(torch.as_tensor(data.observations[held]))
     yh = torch.as_tensor(data.actions[held])
@@ -210,7 +225,7 @@ def train_student(
         running = 0.0
         for k in range(steps_per_epoch):
             idx = order[k * config.batch_size : (k + 1) * config.batch_size]
-            loss = torch.mean((actor(x[idx]) - y[idx]) ** 2)
+            loss = torch.mean(wt[idx, None] * (actor(x[idx]) - y[idx]) ** 2)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
