@@ -230,11 +230,12 @@ def main(argv: list[str] | None = None) -> int:
         "label_failures": card["dataset"]["label_failures"],
         "holdout_action_mse": card["training"].get("holdout_action_mse"),
         "untrained_holdout_action_mse": card["training"].get("untrained_holdout_action_mse"),
-        "evaluation": {who: {s: m["success_rate"] for s, m in by.items()}
+        "evaluation": {who: {s: m["success_rate"] for s, m in by.items() if isinstance(m, dict)}
                        for who, by in evaluation.items()
                        if who in ("student", "expert", "student_filtered")},
         "intervention_rate": {s: m.get("intervention_rate") for s, m in
-                              evaluation.get("student_filtered", {}).items()},
+                              evaluation.get("student_filtered", {}).items()
+                              if isinstance(m, dict)},
         "success_gap_pp": evaluation.get("success_gap_pp"),
         "student_us": card.get("inference", {}).get("student_us"),
         "wall_time_s": card["wall_time_s"],

@@ -40,6 +40,7 @@ from cf_overtake.distill.evaluation import (
 )
 from cf_overtake.distill.rollouts import RolloutPool, collect
 from cf_overtake.distill.training import finetune, make_student_model, train_student
+from cf_overtake.envs.actions import ControlMode
 from cf_overtake.policies.student import StudentNetwork
 
 __all__ = ["distill", "check_resume", "load_student_model"]
@@ -69,15 +70,15 @@ def check_resume(folder: Path, config: DistillConfig) -> Manifest:
             "network; start a new run folder instead"
         )
     done = manifest.iterations_done
-    zip_name, _ = output_names(config.control)
+    zip_name, card_name = output_names(config.control)
     if config.iterations < done:
         raise ValueError(
             f"{folder} has {done} DAgger iterations done; --iterations {config.iterations} "
             f"would throw some away: pass --iterations {done} or more"
         )
-    if config.iterations == done and (folder / zip_name).is_file():
+    if config.iterations == done and (folder / card_name).is_file():
         raise ValueError(
-            f"{folder} is finished ({done} iterations, {zip_name}); pass --iterations "
+            f"{folder} is finished ({done} iterations, {card_name}); pass --iterations "
             f"{done + 1} or more to extend it"
         )
     return manifest
@@ -216,7 +217,12 @@ def _evaluate_all(path: str, config: DistillConfig, progress: bool) -> dict[str,
     out["student"] = evaluate_policy_file(path, config, progress=progress)
     if config.eval_expert:
         out["expert"] = evaluate_policy_file(config.expert, config, progress=progress)
-    if config.eval_filter_episodes:
+    if config.eval_filter_episodes and config.control is not ControlMode.ROTOR_SPEEDS:
+        out["student_filtered"] = {
+            "skipped": "the safety filter predicts the student with the rotor-speed model; "
+            "it has no attitude-mode version"
+        }
+    elif config.eval_filter_episodes:
         plan = {n: config.eval_filter_episodes for n in config.eval_scenarios[:1]}
         out["student_filtered"] = evaluate_policy_file(
             path, config, plan, {"safety_filter": True}, progress
