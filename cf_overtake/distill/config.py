@@ -39,7 +39,7 @@ report's geometries where they are (each also appears turned and moved in ``mixe
 class DistillConfig:
     """One distillation run (every field is a flag of ``scripts/distill.py``)."""
 
-    iterations: int = 8
+    iterations: int = 10
     """DAgger iterations (iteration 0 is behaviour cloning: beta = 1)."""
     episodes_per_iteration: int = 90
     """Rollouts per iteration, spread evenly over ``scenarios``."""
@@ -47,7 +47,7 @@ class DistillConfig:
     """Env scenarios of the rollouts (episode j uses scenarios[j % len])."""
     beta0: float = 1.0
     """Probability of applying the expert's action in iteration 0."""
-    beta_decay: float = 0.5
+    beta_decay: float = 0.6
     """beta_i = beta0 * beta_decay**i."""
     env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
     """Env keyword arguments of the rollouts and the evaluation (``control`` picks the
@@ -68,9 +68,10 @@ class DistillConfig:
     label_horizon: int | None = None
     """Teacher: shooting intervals N of the OCP; None: the expert's (20, 0.4 s). A longer
     horizon sees the obstacle earlier and goes round it more gently."""
-    label_safety_margin_m: float | None = 0.05
+    label_safety_margin_m: float | None = 0.08
     """Teacher: keep-out margin beyond 3d (m); None: the expert's (1 cm). The expert
-    grazes its margin; a student imitating it to ~1 cm would graze 3d itself."""
+    grazes its margin; a student imitating it to ~1 cm would graze 3d itself (with 5 cm
+    the DAgger students of one run still ended 43 % of mixed episodes in a collision)."""
     label_slack_l1: float | None = 0.0
     """Teacher: L1 penalty of the soft velocity / rate bounds; None: the expert's (1e4).
     The exact L1 penalty makes the expert chatter at the velocity bound (period-2 roll /
@@ -96,12 +97,12 @@ class DistillConfig:
     features: str = "canonical"
     """The student's input: ``canonical`` (the observation in the ego's heading frame,
     cf_overtake.policies.canonical) or ``observation`` (the raw observation)."""
-    previous_action_input: bool = False
-    """Let the student read the previous action (the observation's last 4 entries). Off
-    by default: with it the student leans on copying its last action (the copycat
-    shortcut of imitation learning): measured offline on one DAgger dataset of 244k
-    labels, 100 held-out mixed episodes, success 54 % with it and 60 % without. Off, its
-    first-layer weights for those inputs are zero (std = inf in the normaliser)."""
+    previous_action_input: bool = True
+    """Let the student read the previous action (the observation's last 4 entries; the
+    shipped student does). With it a student can lean on copying its last action (the
+    copycat shortcut of imitation learning): measured offline on one DAgger dataset of
+    244k labels, 100 held-out mixed episodes, success 54 % with it and 60 % without; off,
+    its first-layer weights for those inputs are zero (std = inf in the normaliser)."""
     proximity_weight: float = 0.0
     """Extra loss weight of the labels near the other drone: a label's weight is
     1 + proximity_weight * clip((0.35 - d) / (0.35 - 3d), 0, 1), d the drones' distance
