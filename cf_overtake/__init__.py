@@ -9,14 +9,15 @@ from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 register_envs()
 
 
-def load_policy(name_or_path: str, env_config: dict | None = None, **overrides: object) -> object:
-    """A policy by name (``"mpc"``, ``"nn"``) or path.
+def load_policy(name_or_path: str, env: object = None, **overrides: object) -> object:
+    """A policy by name (``"mpc"``, ``"nn"``) or path, for ``env`` (the env itself or a
+    dict of its keyword arguments; ``"nn"`` picks the student of its control mode).
 
     See :func:`cf_overtake.policies.registry.load_policy`.
     """
     from cf_overtake.policies.registry import load_policy as _load
 
-    return _load(name_or_path, env_config, **overrides)
+    return _load(name_or_path, env, **overrides)
 
 
 __all__ = ["CrazyflieParams", "DEFAULT_PARAMS", "load_policy"]
