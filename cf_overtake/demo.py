@@ -7,7 +7,9 @@
    a moving drone, with one step of action delay, start jitter and mass +-10 %
    (figures, metrics and videos per scenario: the chase camera with the plan drawn,
    ``mpc_<scenario>.mp4``, and the whole manoeuvre, ``mpc_<scenario>_wide.mp4``);
-4. a side-by-side video of the expert and the student on the overtake, same seed.
+4. a side-by-side video of the expert and the student on the overtake, same seed;
+5. the shipped students (rotor speeds and attitude) on 50 held-out episodes of ``mixed``
+   (scenarios drawn anywhere in the room), next to the expert on the same seeds.
 """
 
 from __future__ import annotations
@@ -107,5 +109,24 @@ def main(out_dir: Path | None = None) -> Path:
     metrics["compare_video"] = compare_video(
         EvalConfig(scenario="overtake"), ("mpc", "nn"), out / "mujoco" / "mpc_vs_nn_overtake.mp4"
     )
+    metrics["students_mixed"] = run_student_demo()
     write_json(out / "metrics.json", metrics)
+    return out
+
+
+_DEMO_KEYS = ("episodes", "success_rate", "collision_rate", "crash_rate", "min_separation_m")
+
+
+def run_student_demo(episodes: int = 50, seed: int = 5000) -> dict[str, Any]:
+    """Success of the expert and of each shipped student on held-out ``mixed`` seeds."""
+    from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS, EvalConfig, evaluate
+
+    out: dict[str, Any] = {}
+    for control in ("rotor_speeds", "attitude"):
+        env_options = {**DEFAULT_ENV_OPTIONS, "control": control}
+        for policy in ("mpc", "nn"):
+            config = EvalConfig(policy=policy, scenario="mixed", episodes=episodes, seed=seed,
+                                env_options=env_options)  # fmt: skip
+            m = evaluate(config)
+            out[f"{policy}_{control}"] = {k: m[k] for k in _DEMO_KEYS}
     return out
