@@ -16,6 +16,7 @@ import numpy as np
 
 from cf_overtake.distill.config import DistillConfig
 from cf_overtake.distill.dataset import Dataset
+from cf_overtake.distill.training import action_mse
 from cf_overtake.envs.actions import ControlMode, rpm_per_action_unit
 from cf_overtake.params import DEFAULT_PARAMS
 from cf_overtake.policies.student import StudentNetwork
@@ -55,8 +56,7 @@ def holdout_errors(
     for key, mask in (("", held), ("_expert_states", expert_states)):
         x, y = data.observations[mask], data.actions[mask]
         for who, net in (("", network), ("untrained_", untrained)):
-            mse = float(np.mean((net.batch(x) - y) ** 2)) if len(y) else float("nan")
-            out[f"{who}holdout_action_mse{key}"] = mse
+            out[f"{who}holdout_action_mse{key}"] = action_mse(net, x, y)
     if config.control is ControlMode.ROTOR_SPEEDS and math.isfinite(out["holdout_action_mse"]):
         out["holdout_action_rms_rpm"] = rpm_per_action_unit(DEFAULT_PARAMS) * math.sqrt(
             out["holdout_action_mse"]

@@ -9,6 +9,7 @@ from typing import Any
 
 from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.scenarios import SCENARIO_NAMES
+from cf_overtake.evaluate import DEFAULT_ENV_OPTIONS
 from cf_overtake.parallel import ExecutorSpec
 
 __all__ = [
@@ -19,14 +20,6 @@ __all__ = [
     "quick_config",
     "large_config",
 ]
-
-DEFAULT_ENV_OPTIONS: dict[str, Any] = {
-    "action_delay_steps": 1,
-    "start_jitter_m": 0.05,
-    "randomize": {"mass": 0.1},
-}
-"""Realism of the rollouts and of the evaluation: one control step of action delay,
-start jitter of +-5 cm per axis (named scenarios), mass +-10 %."""
 
 DEFAULT_SCENARIOS: tuple[str, ...] = (
     "mixed", "mixed", "mixed", "mixed", "mixed", "mixed", "seed", "overtake", "crossing",
@@ -50,7 +43,8 @@ class DistillConfig:
     beta_decay: float = 0.6
     """beta_i = beta0 * beta_decay**i."""
     env_options: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_ENV_OPTIONS))
-    """Env keyword arguments of the rollouts and the evaluation (``control`` picks the
+    """Env keyword arguments of the rollouts and the evaluation (default: the evaluator's
+    realism, cf_overtake.evaluate.DEFAULT_ENV_OPTIONS) (``control`` picks the
     student's control mode: ``rotor_speeds`` or ``attitude``)."""
     rollout_env_overrides: dict[str, Any] = field(
         default_factory=lambda: {"terminate_on_success": False}

@@ -20,39 +20,12 @@ import numpy as np
 
 from cf_overtake.distill.config import DistillConfig
 from cf_overtake.envs.observation import OBS_SIZE
+from cf_overtake.jsonio import write_json
 
-__all__ = ["Dataset", "Manifest", "write_json_atomic", "MANIFEST_NAME"]
+__all__ = ["Dataset", "Manifest", "MANIFEST_NAME"]
 
 MANIFEST_NAME = "manifest.json"
 _FORMAT = "cf-overtake distillation run v2"
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write standard JSON (NaN and infinities as null) to ``path`` through a temporary
-    file and a rename, so the file is never half-written."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_finite(data), indent=2, default=_json_default, allow_nan=False))
-    os.replace(tmp, path)
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    return obj
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return repr(obj)
 
 
 @dataclass
@@ -155,7 +128,7 @@ class Manifest:
 
     def save(self, folder: Path) -> None:
         """Rewrite ``manifest.json`` atomically."""
-        write_json_atomic(
+        write_json(
             folder / MANIFEST_NAME,
             {"format": _FORMAT, "config": self.config.to_json(), "iterations": self.iterations},
         )

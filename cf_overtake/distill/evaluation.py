@@ -18,8 +18,6 @@ __all__ = [
     "validation_score",
     "best_entry",
     "mean_success",
-    "scenario_families",
-    "by_family",
 ]
 
 _EVAL_KEYS = (
@@ -43,35 +41,6 @@ def _evaluate(
     return evaluate(cfg, progress=progress)
 
 
-def scenario_families(config: DistillConfig, scenario: str, seeds: list[int]) -> dict[int, str]:
-    """The scenario family each seed draws (``mixed`` draws one per episode): the env's
-    own reset with that seed, without flying."""
-    import gymnasium as gym
-
-    import cf_overtake  # noqa: F401
-
-    env = gym.make("CfOvertake-v0", **config.env_kwargs(scenario))
-    out = {}
-    for seed in seeds:
-        env.reset(seed=seed)
-        out[seed] = env.unwrapped.scenario.name
-    env.close()
-    return out
-
-
-def by_family(metrics: dict[str, Any], families: dict[int, str]) -> dict[str, dict[str, Any]]:
-    """Success per scenario family, from an evaluation's ``failed_seeds``."""
-    failed = set(metrics.get("failed_seeds", []))
-    out: dict[str, dict[str, Any]] = {}
-    for seed, family in sorted(families.items()):
-        entry = out.setdefault(family, {"episodes": 0, "successes": 0})
-        entry["episodes"] += 1
-        entry["successes"] += seed not in failed
-    for entry in out.values():
-        entry["success_rate"] = entry["successes"] / entry["episodes"]
-    return out
-
-
 def evaluate_policy_file(
     policy: str,
     config: DistillConfig,
@@ -92,15 +61,10 @@ def evaluate_policy_file(
             continue
         metrics = _evaluate(policy, config, name, n, config.eval_seed, policy_options, progress)
         entry = {k: metrics[k] for k in _EVAL_KEYS if k in metrics}
-        for key in ("intervention_rate", "interventions"):
-            if key in metrics:
-                entry[key] = metrics[key]
-        if "intervention_rate" not in entry and "filtered" in metrics.get("statuses", {}):
-            steps = sum(metrics["statuses"].values())
-            entry["intervention_rate"] = metrics["statuses"]["filtered"] / max(steps, 1)
-        if name == "mixed":
-            seeds = [config.eval_seed + i for i in range(n)]
-            entry["by_family"] = by_family(metrics, scenario_families(config, name, seeds))
+        if metrics.get("intervention_rate") is not None:
+            entry["intervention_rate"] = metrics["intervention_rate"]
+        if name == "mixed":  # the evaluator groups episodes by the family drawn
+            entry["by_family"] = metrics["by_scenario"]
         out[name] = entry
     return out
 

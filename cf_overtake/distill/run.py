@@ -31,7 +31,7 @@ from cf_overtake.distill.card import (
     output_names,
 )
 from cf_overtake.distill.config import DATA_FIELDS, DistillConfig
-from cf_overtake.distill.dataset import Dataset, Manifest, save_iteration, write_json_atomic
+from cf_overtake.distill.dataset import Dataset, Manifest, save_iteration
 from cf_overtake.distill.evaluation import (
     best_entry,
     evaluate_policy_file,
@@ -41,6 +41,7 @@ from cf_overtake.distill.evaluation import (
 from cf_overtake.distill.rollouts import RolloutPool, collect
 from cf_overtake.distill.training import finetune, make_student_model, train_student
 from cf_overtake.envs.actions import ControlMode
+from cf_overtake.jsonio import write_json
 from cf_overtake.policies.student import StudentNetwork
 
 __all__ = ["distill", "check_resume", "load_student_model"]
@@ -207,7 +208,7 @@ def _finish(
     card["student"]["size_bytes"] = path.stat().st_size
     card["wall_time_s"] = time.perf_counter() - t_start
     card["wall_time_note"] = "this invocation only (a resumed run adds to the earlier ones)"
-    write_json_atomic(folder / card_name, card)
+    write_json(folder / card_name, card)
     return card
 
 

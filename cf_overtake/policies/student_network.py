@@ -31,6 +31,24 @@ __all__ = [
 ]
 
 
+def _register_stats(
+    module: nn.Module, mean: Sequence[float], std: Sequence[float], size: int, what: str
+) -> None:
+    """Fixed ``mean`` and ``inv_std`` buffers of a normaliser (saved in the state dict,
+    moved with the module, never trained), checked to have ``size`` entries."""
+    m = torch.as_tensor(np.asarray(mean, dtype=np.float32).ravel())
+    s = torch.as_tensor(np.asarray(std, dtype=np.float32).ravel())
+    if m.shape != (size,) or s.shape != (size,):
+        raise ValueError(
+            f"mean and std must have {size} entries ({what}), "
+            f"got {tuple(m.shape)} and {tuple(s.shape)}"
+        )
+    if not bool(torch.all(s > 0)):
+        raise ValueError("std must be > 0 in every component (floor it before)")
+    module.register_buffer("mean", m)
+    module.register_buffer("inv_std", 1.0 / s)
+
+
 class ObservationNormalizer(BaseFeaturesExtractor):
     """Features = (obs - mean) / std, with mean and std fixed at construction.
 
@@ -44,18 +62,7 @@ class ObservationNormalizer(BaseFeaturesExtractor):
     ) -> None:
         size = int(np.prod(observation_space.shape))
         super().__init__(observation_space, size)
-        m = torch.as_tensor(np.asarray(mean, dtype=np.float32).ravel())
-        s = torch.as_tensor(np.asarray(std, dtype=np.float32).ravel())
-        if m.shape != (size,) or s.shape != (size,):
-            raise ValueError(
-                f"mean and std must have {size} entries (the observation size), "
-                f"got {tuple(m.shape)} and {tuple(s.shape)}"
-            )
-        if not bool(torch.all(s > 0)):
-            raise ValueError("std must be > 0 in every component (floor it before)")
-        # Buffers: saved in the state dict, moved with the module, never trained.
-        self.register_buffer("mean", m)
-        self.register_buffer("inv_std", 1.0 / s)
+        _register_stats(self, mean, std, size, "the observation size")
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """Normalised observations (batch, size)."""
@@ -122,17 +129,7 @@ class CanonicalNormalizer(BaseFeaturesExtractor):
                 f"got shape {observation_space.shape}"
             )
         super().__init__(observation_space, CANONICAL_SIZE)
-        m = torch.as_tensor(np.asarray(mean, dtype=np.float32).ravel())
-        s = torch.as_tensor(np.asarray(std, dtype=np.float32).ravel())
-        if m.shape != (CANONICAL_SIZE,) or s.shape != (CANONICAL_SIZE,):
-            raise ValueError(
-                f"mean and std must have {CANONICAL_SIZE} entries (the canonical features), "
-                f"got {tuple(m.shape)} and {tuple(s.shape)}"
-            )
-        if not bool(torch.all(s > 0)):
-            raise ValueError("std must be > 0 in every component (floor it before)")
-        self.register_buffer("mean", m)
-        self.register_buffer("inv_std", 1.0 / s)
+        _register_stats(self, mean, std, CANONICAL_SIZE, "the canonical features")
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """Normalised canonical features (batch, 30)."""
