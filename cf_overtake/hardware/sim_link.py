@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -166,19 +166,9 @@ class SimLink(Link):
 
     # ------------------------------------------------------------------ lifecycle
     def drone_config(self) -> DroneConfig:
-        """The drone part of the configuration."""
-        c = self.config
-        return DroneConfig(
-            estimator_noise=c.estimator_noise,
-            vbat_v=c.vbat_v,
-            battery_sag_at_hover_v=c.battery_sag_at_hover_v,
-            start_offset_m=c.start_offset_m,
-            mass_scale=c.mass_scale,
-            motor_scale=c.motor_scale,
-            supervisor_locked=c.supervisor_locked,
-            physics_dt_s=c.physics_dt_s,
-            motor_time_constant_s=c.motor_time_constant_s,
-        )
+        """The drone part of the configuration: every :class:`DroneConfig` field, read
+        from the link's configuration of the same name (one list of fields, not two)."""
+        return DroneConfig(**{f.name: getattr(self.config, f.name) for f in fields(DroneConfig)})
 
     def open(self) -> None:
         cfg = self.config
