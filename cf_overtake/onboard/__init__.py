@@ -1,0 +1,22 @@
+"""The student on board: a shipped attitude-mode student as dependency-free C99.
+
+One job per module:
+
+- :mod:`~cf_overtake.onboard.model`: the student's layers, normaliser and inputs read
+  through the safe loader; what cannot fly on board is refused.
+- :mod:`~cf_overtake.onboard.codegen`: the C sources (fixed code in ``c/``, the model's
+  constants and weights generated).
+- :mod:`~cf_overtake.onboard.host`: the host build (gcc, shared library) and its
+  :mod:`ctypes` binding.
+- :mod:`~cf_overtake.onboard.reference`: the torch student and held-out episodes.
+- :mod:`~cf_overtake.onboard.compare`: the host build against the references.
+- :mod:`~cf_overtake.onboard.arm`: the Cortex-M4F build, its size and cycle estimate.
+
+``python scripts/export_onboard.py --student agents/student_attitude.zip --out DIR``
+is the command line; docs/onboard.md the figures.
+"""
+
+from cf_overtake.onboard.codegen import export_c
+from cf_overtake.onboard.model import OnboardExportError, OnboardModel, load_onboard_model
+
+__all__ = ["OnboardExportError", "OnboardModel", "export_c", "load_onboard_model"]
