@@ -8,6 +8,9 @@ block, 50 Hz) and the battery (``pm.vbat``). Packet
 loss is counted from the gaps in the state log's timestamps, radio retries come from
 ``cf.link_statistics`` (link quality), latency from its ping; ``cf.connection_lost``
 marks the link lost. The supervisor's state is read with ``cf.supervisor.read_bitfield``.
+It is also a :class:`~cf_overtake.hardware.link.HighLevelCommander` (take-off, go-to,
+land and stop through ``cf.high_level_commander``; the supervisor's emergency-stop
+watchdog), how the obstacle drone is flown.
 
 Every wait on cflib is bounded by our own timeout (cflib's ``Param.set_value`` alone
 waits 60 s for the parameter download, then raises a bare ``Exception``): a Crazyflie
@@ -31,12 +34,13 @@ import contextlib
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
+from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
 from cf_overtake.hardware.cflib_logs import make_battery_log_config, make_state_log_config
 from cf_overtake.hardware.cflib_params import select_ekf_and_pid
@@ -76,6 +80,11 @@ __all__ = [
 
 SUPERVISOR_PROTOCOL_VERSION = 12
 """CRTP protocol version from which the firmware answers supervisor state requests."""
+
+SUPERVISOR_COMMAND_CHANNEL = 1
+EMERGENCY_STOP_WATCHDOG = 0x04
+"""The supervisor's ``CMD_EMERGENCY_STOP_WATCHDOG`` (``crtp_supervisor.c``): cflib names
+it but sends it only through the deprecated localization port, so it is sent here."""
 
 logger = logging.getLogger(__name__)
 
@@ -327,6 +336,26 @@ class CflibLink(Link):
             # cflib does not flush its queue when the link closes: let the two packets
             # leave first (as cflib's examples/motors/ramp.py does).
             time.sleep(STOP_FLUSH_S)
+
+    # ------------------------------------------------------------------ high level
+    def takeoff(self, height_m: float, duration_s: float) -> None:
+        self._require_cf().high_level_commander.takeoff(height_m, duration_s, yaw=0.0)
+
+    def go_to(self, position_m: Sequence[float], duration_s: float, linear: bool) -> None:
+        x, y, z = (float(v) for v in position_m)
+        self._require_cf().high_level_commander.go_to(x, y, z, 0.0, duration_s, linear=linear)
+
+    def land(self, height_m: float, duration_s: float) -> None:
+        self._require_cf().high_level_commander.land(height_m, duration_s, yaw=0.0)
+
+    def stop_high_level(self) -> None:
+        self._require_cf().high_level_commander.stop()
+
+    def feed_watchdog(self) -> None:
+        packet = CRTPPacket()
+        packet.set_header(CRTPPort.SUPERVISOR, SUPERVISOR_COMMAND_CHANNEL)
+        packet.data = (EMERGENCY_STOP_WATCHDOG,)
+        self._require_cf().send_packet(packet)
 
     @property
     def link_lost(self) -> bool:

@@ -13,8 +13,10 @@ the radio, simulated time in the simulator's ``--fast`` mode.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -30,6 +32,7 @@ __all__ = [
     "SupervisorState",
     "StateEstimate",
     "LinkStats",
+    "HighLevelCommander",
 ]
 
 
@@ -232,3 +235,28 @@ class Link(ABC):
     @abstractmethod
     def stats(self) -> LinkStats:
         """Latency, packet loss and counters."""
+
+
+@runtime_checkable
+class HighLevelCommander(Protocol):
+    """A link that can fly the firmware's high-level commander (cflib's
+    ``cf.high_level_commander``) and feed the supervisor's emergency-stop watchdog: what
+    the obstacle drone is flown with (checked once, when the obstacle drone is made)."""
+
+    def takeoff(self, height_m: float, duration_s: float) -> None:
+        """Climb vertically to ``height_m`` (m, world) in ``duration_s`` (s), yaw 0."""
+
+    def go_to(self, position_m: Sequence[float], duration_s: float, linear: bool) -> None:
+        """Fly to ``position_m`` (m, world) in ``duration_s`` (s), yaw 0; ``linear``: at a
+        constant velocity (else the firmware's smooth polynomial, at rest at the end)."""
+
+    def land(self, height_m: float, duration_s: float) -> None:
+        """Descend vertically to ``height_m`` (m, world) in ``duration_s`` (s); the
+        firmware stops the motors when the landing plan ends."""
+
+    def stop_high_level(self) -> None:
+        """The high-level commander's stop: motors off at once."""
+
+    def feed_watchdog(self) -> None:
+        """Feed the supervisor's emergency-stop watchdog: once fed, the firmware stops
+        the motors (and locks) if the next feed is more than 1 s late (a lost link)."""

@@ -13,17 +13,23 @@ behind cflib (:mod:`cf_overtake.hardware.virtual_cf`, CRTP packets, real time).
 - **the commander** (:class:`SimFirmware`): arming, the thrust lock (nothing until one
   zero-thrust setpoint), the stop setpoint, notify-setpoint-stop (locks the thrust
   again), the watchdog (level after ``watchdog_level_s``, motors off and the supervisor
-  locked after ``watchdog_lock_s``, until reboot), the supervisor's state bits;
+  locked after ``watchdog_lock_s``, until reboot), the supervisor's state bits; the
+  high-level commander (:mod:`~cf_overtake.hardware.sim_high_level`) below the
+  low-level setpoints' priority, flown by an onboard position controller at 100 Hz;
 - **the estimator**: the true state with Gaussian noise, encoded as ``stabilizer.c``
   does into ``stateEstimateZ`` integers;
 - **the battery**: a resting voltage that sags with the electrical load.
+
+A drone owns its MuJoCo world, or is one :class:`DroneBody` of a world shared with
+another drone (:mod:`~cf_overtake.hardware.two_drone_world`), which steps them together.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -33,6 +39,7 @@ from cf_overtake.envs.actions import AttitudeCommand
 from cf_overtake.envs.attitude_controller import AttitudeController
 from cf_overtake.envs.model import load_scene, rotor_ctrl
 from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.hardware.control import HoverController
 from cf_overtake.hardware.conversions import (
     AttitudeSetpoint,
     encode_state_estimate,
@@ -40,15 +47,28 @@ from cf_overtake.hardware.conversions import (
 )
 from cf_overtake.hardware.drone_config import ESTIMATOR_NOISE, DroneConfig
 from cf_overtake.hardware.link import SimulationUnstableError
+from cf_overtake.hardware.sim_high_level import HighLevelCommander
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
-__all__ = ["ESTIMATOR_NOISE", "DroneConfig", "SimFirmware", "SimDrone", "SimulationUnstableError"]
+__all__ = [
+    "ESTIMATOR_NOISE",
+    "DroneConfig",
+    "DroneBody",
+    "SimFirmware",
+    "SimDrone",
+    "SimulationUnstableError",
+    "PRIORITY_HIGH_LEVEL",
+    "PRIORITY_CRTP",
+    "POSITION_CONTROL_PERIOD_S",
+    "EMERGENCY_STOP_WATCHDOG_S",
+]
 
 logger = logging.getLogger(__name__)
 
 _UNSTABLE_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
 """MuJoCo's warnings of a diverged simulation (it then resets the state to the model's
 default, so the flight would go on from there as if nothing happened)."""
+_UNSTABLE_WARNING_IDS = tuple((w, int(getattr(mujoco.mjtWarning, w))) for w in _UNSTABLE_WARNINGS)
 
 
 def _mujoco_warning(message: str) -> None:
@@ -62,15 +82,40 @@ mujoco.set_mju_user_warning(_mujoco_warning)
 TUMBLED_TILT_RAD = math.radians(60.0)
 """Tilt above which the supervisor calls the drone tumbled."""
 
+PRIORITY_HIGH_LEVEL = 1
+"""``COMMANDER_PRIORITY_HIGHLEVEL`` (= the lowest): the firmware's commander at boot."""
+PRIORITY_CRTP = 2
+"""``COMMANDER_PRIORITY_CRTP``: a low-level setpoint from the radio wins over the
+high-level commander (and stops its planner) until notify-setpoint-stop."""
+
+EMERGENCY_STOP_WATCHDOG_S = 1.0
+"""``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`` of ``supervisor.c`` (s): once fed, a feed
+later than this is an emergency stop."""
+
+POSITION_CONTROL_PERIOD_S = 0.01
+"""The onboard position controller's period under the high-level commander (s)."""
+
 
 class SimFirmware:
     """The parts of the firmware between the radio and the attitude controller.
 
-    Messages: ``"arm"``, ``"disarm"``, ``"stop"``, ``"notify"`` or an
-    :class:`~cf_overtake.hardware.conversions.AttitudeSetpoint` (cflib's arguments).
+    Messages: ``"arm"``, ``"disarm"``, ``"stop"``, ``"notify"``, ``"watchdog"`` (the
+    emergency-stop watchdog fed: from then on a feed more than 1 s late stops the
+    motors and locks, ``supervisor.c``), an
+    :class:`~cf_overtake.hardware.conversions.AttitudeSetpoint` (cflib's arguments), or
+    a high-level command ``("takeoff", height_m, duration_s)``, ``("land", height_m,
+    duration_s)``, ``("go_to", (x, y, z) m, duration_s, relative, linear)``,
+    ``("hl_stop",)``.
+
+    :param params: the nominal parameters, of the onboard position controller.
     """
 
-    def __init__(self, firmware: FirmwareParams, locked: bool = False) -> None:
+    def __init__(
+        self,
+        firmware: FirmwareParams,
+        locked: bool = False,
+        params: CrazyflieParams = DEFAULT_PARAMS,
+    ) -> None:
         self.firmware = firmware
         self.armed = False
         self.thrust_locked = True
@@ -78,6 +123,13 @@ class SimFirmware:
         self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
         self.last_setpoint_s = -math.inf
         self.streaming = False
+        self.priority = PRIORITY_HIGH_LEVEL
+        self.high_level = HighLevelCommander()
+        self._position_controller = HoverController(params)
+        self._next_position_control_s = -math.inf
+        self._high_level_command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+        self.watchdog_fed_s: float | None = None
+        """When the host last fed the emergency-stop watchdog (s); None: never (off)."""
 
     def receive(self, t_s: float, message: object) -> None:
         """Act on one message from the host at firmware time t_s (s)."""
@@ -89,12 +141,14 @@ class SimFirmware:
             case "stop":
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.streaming = False
+                self._take_priority()
             case "notify":
                 # The low-level setpoint loses its priority: nothing commands the motors
                 # any more, and the thrust is locked until a new zero setpoint.
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.thrust_locked = True
                 self.streaming = False
+                self.priority = PRIORITY_HIGH_LEVEL
             case AttitudeSetpoint() as setpoint:
                 if setpoint.thrust == 0:
                     self.thrust_locked = False
@@ -104,9 +158,32 @@ class SimFirmware:
                 self.command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
                 self.last_setpoint_s = t_s
                 self.streaming = True
+                self._take_priority()
+            case ("takeoff", height_m, duration_s) if not self.shutdown:
+                self.high_level.takeoff(t_s, float(height_m), float(duration_s))
+            case ("land", height_m, duration_s) if not self.shutdown:
+                self.high_level.land(t_s, float(height_m), float(duration_s))
+            case ("go_to", goal_m, duration_s, relative, linear) if not self.shutdown:
+                self.high_level.go_to(t_s, goal_m, float(duration_s), relative, linear)
+            case ("hl_stop",):
+                self.high_level.stop()
+            case "watchdog":
+                self.watchdog_fed_s = t_s
 
-    def active_command(self, t_s: float) -> AttitudeCommand:
-        """What the controller flies now, after the commander's watchdog."""
+    def _take_priority(self) -> None:
+        """A low-level setpoint wins over the high-level commander and stops its planner."""
+        self.priority = PRIORITY_CRTP
+        self.high_level.stop()
+
+    def active_command(self, t_s: float, state: np.ndarray | None = None) -> AttitudeCommand:
+        """What the controller flies now, after the commander's watchdog.
+
+        :param state: the state estimate (13,), which the onboard position controller
+            flies the high-level commander's setpoint from (without it, nothing).
+        """
+        fed = self.watchdog_fed_s
+        if fed is not None and t_s > fed + EMERGENCY_STOP_WATCHDOG_S:
+            self.shutdown = True  # an emergency stop: motors off, locked until reboot
         if self.streaming:
             silence = t_s - self.last_setpoint_s
             if silence > self.firmware.watchdog_lock_s:
@@ -115,7 +192,25 @@ class SimFirmware:
                 return AttitudeCommand(0.0, 0.0, 0.0, self.command.thrust_n)
         if self.shutdown or not self.armed:
             return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+        if self.priority == PRIORITY_HIGH_LEVEL and state is not None:
+            return self._high_level_setpoint(t_s, state)
         return self.command
+
+    def _high_level_setpoint(self, t_s: float, state: np.ndarray) -> AttitudeCommand:
+        """The position controller on the planner's goal, at its own rate (held between)."""
+        if t_s + 1e-9 < self._next_position_control_s:
+            return self._high_level_command
+        self._next_position_control_s = t_s + POSITION_CONTROL_PERIOD_S
+        goal = self.high_level.goal(t_s)
+        if goal is None:  # stopped: the motors off
+            self._position_controller.reset()
+            self._high_level_command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+        else:
+            position, velocity, accel = goal
+            self._high_level_command = self._position_controller.command(
+                state, position, velocity, POSITION_CONTROL_PERIOD_S, accel
+            )
+        return self._high_level_command
 
     @property
     def motors_enabled(self) -> bool:
@@ -129,11 +224,40 @@ class SimFirmware:
             0: not locked and not tumbled,  # can be armed
             1: self.armed and not locked,  # armed
             3: self.armed and not locked and not tumbled,  # can fly
-            4: self.motors_enabled and self.command.thrust_n > 0,  # flying
+            4: self.motors_enabled and self._flying(),  # flying
             5: tumbled,
             6: locked,
         }
         return sum(1 << bit for bit, on in bits.items() if on)
+
+    def _flying(self) -> bool:
+        if self.priority == PRIORITY_HIGH_LEVEL:
+            return not self.high_level.stopped
+        return self.command.thrust_n > 0
+
+
+@dataclass(frozen=True)
+class DroneBody:
+    """One free drone in a compiled MuJoCo model: where its state and rotors are.
+
+    :param model: the model.
+    :param data: its data (shared by every drone of the world).
+    :param body: the drone's body id.
+    :param qpos_adr: first of its 7 ``qpos`` entries (position, quaternion w first).
+    :param qvel_adr: first of its 6 ``qvel`` entries (world linear, body angular).
+    :param actuators: its four rotor actuators, M1..M4.
+    :param ground_z: its centre's height resting on the floor (m).
+    :param shared: another drone is in the same world (the world steps the physics).
+    """
+
+    model: Any
+    data: Any
+    body: int
+    qpos_adr: int
+    qvel_adr: int
+    actuators: tuple[int, ...]
+    ground_z: float
+    shared: bool = False
 
 
 class SimDrone:
@@ -145,6 +269,11 @@ class SimDrone:
     :param firmware: the firmware's constants.
     :param rng: the random generator of the estimator noise (shared with the radio's
         draws by :class:`~cf_overtake.hardware.sim_link.SimLink`).
+    :param body: the drone in a world shared with another drone (built with
+        :meth:`physical_params` by :mod:`~cf_overtake.hardware.two_drone_world`);
+        None: its own world, the env's scene with the obstacle a mocap body.
+    :param stands_below_m: where it stands (below this point, plus the offset; m);
+        None = ``scenario.start_m``.
     """
 
     def __init__(
@@ -154,25 +283,44 @@ class SimDrone:
         params: CrazyflieParams = DEFAULT_PARAMS,
         firmware: FirmwareParams = DEFAULT_FIRMWARE,
         rng: np.random.Generator | None = None,
+        *,
+        body: DroneBody | None = None,
+        stands_below_m: tuple[float, float, float] | None = None,
     ) -> None:
         self.config = cfg = config or DroneConfig()
         self.params = params
         self.firmware = firmware
-        self._model, ids = load_scene(
-            self.physical_params(), cfg.physics_dt_s, cfg.motor_time_constant_s
-        )
-        self._data = mujoco.MjData(self._model)
-        self._actuators = list(ids.actuators)
-        self.ground_z = float(self._model.geom_size[ids.ego_geom][2])
-        x, y, _ = np.asarray(scenario.start_m) + (*cfg.start_offset_m, 0.0)
-        self._data.qpos[0:7] = (x, y, self.ground_z, 1.0, 0.0, 0.0, 0.0)
-        self._data.qvel[:] = 0.0
-        self._data.mocap_pos[ids.obstacle_mocap] = scenario.obstacle_start_m
-        self._data.mocap_pos[ids.target_mocap] = scenario.target_m
+        if body is None:
+            model, ids = load_scene(
+                self.physical_params(), cfg.physics_dt_s, cfg.motor_time_constant_s
+            )
+            data = mujoco.MjData(model)
+            body = DroneBody(
+                model,
+                data,
+                ids.ego_body,
+                0,
+                0,
+                ids.actuators,
+                float(model.geom_size[ids.ego_geom][2]),
+            )
+            data.mocap_pos[ids.obstacle_mocap] = scenario.obstacle_start_m
+            data.mocap_pos[ids.target_mocap] = scenario.target_m
+        self.body = body
+        self._model, self._data = body.model, body.data
+        self._q = slice(body.qpos_adr, body.qpos_adr + 7)
+        self._v = slice(body.qvel_adr, body.qvel_adr + 6)
+        self._actuators = list(body.actuators)
+        self.ground_z = body.ground_z
+        below = scenario.start_m if stands_below_m is None else stands_below_m
+        x, y, _ = np.asarray(below) + (*cfg.start_offset_m, 0.0)
+        self._data.qpos[self._q] = (x, y, self.ground_z, 1.0, 0.0, 0.0, 0.0)
+        self._data.qvel[self._v] = 0.0
         mujoco.mj_forward(self._model, self._data)
         self._controller = AttitudeController(params, firmware, cfg.physics_dt_s)
         self._rpm = np.zeros(4)
-        self.fw = SimFirmware(firmware, locked=cfg.supervisor_locked)
+        self.fw = SimFirmware(firmware, locked=cfg.supervisor_locked, params=params)
+        self.fw.high_level.tell_state(self.position_m(), np.zeros(3))
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.t = 0.0
         self.touchdown_speed_mps = 0.0
@@ -181,7 +329,11 @@ class SimDrone:
 
     def physical_params(self) -> CrazyflieParams:
         """The drone's real parameters: nominal with the configured mass and motors."""
-        cfg, p = self.config, self.params
+        return self.physical_params_of(self.config, self.params)
+
+    @staticmethod
+    def physical_params_of(cfg: DroneConfig, p: CrazyflieParams) -> CrazyflieParams:
+        """A drone's real parameters from its settings and the nominal ``p``."""
         return replace(
             p,
             mass_kg=p.mass_kg * cfg.mass_scale,
@@ -192,19 +344,23 @@ class SimDrone:
     # ------------------------------------------------------------------ state
     def true_state(self) -> np.ndarray:
         """The true 13-state (p, q with qw >= 0, body velocity, body rates)."""
-        q = np.array(self._data.qpos[3:7])
+        qpos, qvel = self._data.qpos[self._q], self._data.qvel[self._v]
+        q = np.array(qpos[3:7])
         q = -q if q[0] < 0 else q
         # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
-        v_body = quat.rotation_matrix(q).T @ self._data.qvel[0:3]
-        return np.concatenate([self._data.qpos[0:3], q, v_body, self._data.qvel[3:6]])
+        v_body = quat.rotation_matrix(q).T @ qvel[0:3]
+        return np.concatenate([qpos[0:3], q, v_body, qvel[3:6]])
+
+    def position_m(self) -> np.ndarray:
+        """The true position (3,) (world, m)."""
+        return np.array(self._data.qpos[self.body.qpos_adr : self.body.qpos_adr + 3])
 
     def place(self, state: np.ndarray) -> None:
         """Put the drone at a model state (13,); the onboard controller holds its yaw."""
         x = np.asarray(state, dtype=float)
         q = quat.normalize(x[3:7])
-        self._data.qpos[0:7] = (*x[0:3], *q)
-        self._data.qvel[0:3] = quat.rotation_matrix(q) @ x[7:10]
-        self._data.qvel[3:6] = x[10:13]
+        self._data.qpos[self._q] = (*x[0:3], *q)
+        self._data.qvel[self._v] = (*(quat.rotation_matrix(q) @ x[7:10]), *x[10:13])
         self._controller.reset(float(quat.to_euler(q)[2]))
         mujoco.mj_forward(self._model, self._data)
 
@@ -221,7 +377,8 @@ class SimDrone:
     @property
     def motors_running(self) -> bool:
         """The firmware spins the motors (armed, not locked, thrust asked)."""
-        return self.fw.motors_enabled and self.fw.active_command(self.t).thrust_n > 0
+        command = self.fw.active_command(self.t, self.true_state())
+        return self.fw.motors_enabled and command.thrust_n > 0
 
     def thrust_n(self) -> float:
         """The rotors' total thrust now (N)."""
@@ -241,28 +398,47 @@ class SimDrone:
 
     # ------------------------------------------------------------------ physics
     def step(self) -> None:
-        """One physics step of ``config.physics_dt_s`` (s) under the firmware's command.
+        """One physics step of ``config.physics_dt_s`` (s) under the firmware's command
+        (a drone in its own world; a shared world steps its drones together:
+        :meth:`apply_controls`, ``mj_step``, :meth:`after_physics`).
 
         :raises SimulationUnstableError: once, on the step where MuJoCo's simulation
             diverged (NaN, Inf or huge values); the drone stands still from then on.
         """
+        if self.body.shared:
+            raise RuntimeError("a drone of a shared world is stepped by its world")
         if self.unstable:
             self.t += self.config.physics_dt_s
             return
-        command = self.fw.active_command(self.t)
-        d = self._data
-        rpm = self._controller.rotor_speeds(command, d.qpos[3:7], d.qvel[3:6])
+        self.apply_controls()
+        mujoco.mj_step(self._model, self._data)
+        self.after_physics()
+
+    def apply_controls(self) -> None:
+        """The onboard loops: the firmware's command -> rotor controls of this step."""
+        if self.unstable:
+            self._data.ctrl[self._actuators] = 0.0
+            return
+        state = self.true_state()
+        velocity_world = self._data.qvel[self._v][0:3]
+        self.fw.high_level.tell_state(state[:3], velocity_world)  # the planner's task runs always
+        command = self.fw.active_command(self.t, state)
+        q, w = self._data.qpos[self._q][3:7], self._data.qvel[self._v][3:6]
+        rpm = self._controller.rotor_speeds(command, q, w)
         self._rpm = np.asarray(rpm, dtype=float)
-        d.ctrl[self._actuators] = rotor_ctrl(rpm, self.params)
-        mujoco.mj_step(self._model, d)
-        self._check_stable()
-        self._ground()
+        self._data.ctrl[self._actuators] = rotor_ctrl(rpm, self.params)
+
+    def after_physics(self) -> None:
+        """After the physics step: the stability check, the floor, the clock."""
+        if not self.unstable:
+            self._check_stable()
+            self._ground()
         self.t += self.config.physics_dt_s
 
     def _check_stable(self) -> None:
         d = self._data
-        bad = [w for w in _UNSTABLE_WARNINGS if d.warning[getattr(mujoco.mjtWarning, w)].number]
-        finite = bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+        bad = [w for w, i in _UNSTABLE_WARNING_IDS if d.warning[i].number]
+        finite = bool(np.all(np.isfinite(d.qpos[self._q])) and np.all(np.isfinite(d.qvel[self._v])))
         if not bad and finite:
             return
         what = ", ".join(w.removeprefix("mjWARN_") for w in bad) or "non-finite state"
@@ -275,13 +451,13 @@ class SimDrone:
         raise SimulationUnstableError(self.unstable)
 
     def _ground(self) -> None:
-        d = self._data
-        if d.qpos[2] < self.ground_z:
-            self.touchdown_speed_mps = max(self.touchdown_speed_mps, float(-d.qvel[2]))
-            d.qpos[2] = self.ground_z
+        qpos, qvel = self._data.qpos[self._q], self._data.qvel[self._v]
+        if qpos[2] < self.ground_z:
+            self.touchdown_speed_mps = max(self.touchdown_speed_mps, float(-qvel[2]))
+            qpos[2] = self.ground_z
             yaw = math.atan2(
-                2 * (d.qpos[3] * d.qpos[6] + d.qpos[4] * d.qpos[5]),
-                1 - 2 * (d.qpos[5] ** 2 + d.qpos[6] ** 2),
+                2 * (qpos[3] * qpos[6] + qpos[4] * qpos[5]),
+                1 - 2 * (qpos[5] ** 2 + qpos[6] ** 2),
             )
-            d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # rests level
-            d.qvel[:] = 0.0
+            qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))  # rests level
+            qvel[:] = 0.0

@@ -15,6 +15,12 @@ attempt is) and reports cflib's link quality, 100 - 10 x mean retries. The fault
 :class:`~cf_overtake.hardware.sim_link.FaultPlan` apply: a link drop (every attempt
 lost; cflib hears "Too many packets lost" after ``link_lost_after_s``), extra loss of
 whole packets, a latency spike, a frozen estimator.
+
+Two drones in one world: :func:`register_two_drones` makes two URIs whose drones share
+one :class:`~cf_overtake.hardware.two_drone_world.TwoDroneWorld` (built when the first
+of them connects; both firmwares then run on the world's clock, whose zero is that
+first connection: the fault times of both radios count from it). Each URI is a link
+of its own, with its own radio, as two Crazyflies on two addresses are.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import re
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -37,6 +43,7 @@ from cflib.crtp.exceptions import WrongUriType
 from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.sim_drone import DroneConfig, SimDrone
 from cf_overtake.hardware.sim_link import FaultPlan
+from cf_overtake.hardware.two_drone_world import ROLES, TwoDroneWorld, TwoDroneWorldConfig
 from cf_overtake.hardware.virtual_cf.firmware import FirmwareOptions, Packet, VirtualFirmware
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
@@ -47,7 +54,10 @@ __all__ = [
     "VirtualCrazyflieDriver",
     "install",
     "register",
+    "register_two_drones",
     "running_firmware",
+    "running_world",
+    "WorldSlot",
 ]
 
 logger = logging.getLogger(__name__)
@@ -82,6 +92,26 @@ class VirtualRadio:
 
 
 @dataclass(frozen=True)
+class WorldSlot:
+    """A drone of a shared two-drone world.
+
+    :param world: the world's settings (both drones, the downwash).
+    :param role: which of its drones (``ego`` or ``obstacle``).
+    :param key: the world's name in the registry (both drones' slots share it).
+    """
+
+    world: TwoDroneWorldConfig
+    role: str
+    key: str
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(
+                f"unknown drone {self.role!r} of a two-drone world; choose from {ROLES}"
+            )
+
+
+@dataclass(frozen=True)
 class VirtualCrazyflieConfig:
     """One virtual Crazyflie: the drone, its firmware's failures, the radio, the faults.
 
@@ -93,6 +123,8 @@ class VirtualCrazyflieConfig:
     :param params: the nominal parameters (the firmware's model of the drone).
     :param firmware: the firmware's constants.
     :param seed: of the noise and the radio's draws.
+    :param slot: the drone is one of a two-drone world (its drone, scenario, parameters
+        and noise seed are the world's, not ``drone``, ``scenario`` ...); None: its own.
     """
 
     scenario: Scenario
@@ -103,10 +135,13 @@ class VirtualCrazyflieConfig:
     params: CrazyflieParams = DEFAULT_PARAMS
     firmware: FirmwareParams = DEFAULT_FIRMWARE
     seed: int = 0
+    slot: WorldSlot | None = None
 
 
 _registry: dict[str, VirtualCrazyflieConfig] = {}
 _running: dict[str, VirtualFirmware] = {}
+_worlds: dict[str, TwoDroneWorld] = {}
+_world_t0: dict[str, float] = {}
 _names = itertools.count()
 _lock = threading.Lock()
 
@@ -117,6 +152,43 @@ def register(config: VirtualCrazyflieConfig, name: str | None = None) -> str:
         name = name or f"cf{next(_names)}"
         _registry[name] = config
     return URI_SCHEME + name
+
+
+def register_two_drones(
+    world: TwoDroneWorldConfig,
+    ego: VirtualCrazyflieConfig | None = None,
+    obstacle: VirtualCrazyflieConfig | None = None,
+    name: str | None = None,
+) -> tuple[str, str]:
+    """Two URIs, the ego's and the obstacle drone's, for one world; ``ego`` and
+    ``obstacle`` give each link's radio, faults and firmware options (their drone
+    settings are the world's). Returns (ego URI, obstacle URI)."""
+    with _lock:
+        key = name or f"world{next(_names)}"
+    uris = []
+    for role, config in (("ego", ego), ("obstacle", obstacle)):
+        base = config or VirtualCrazyflieConfig(world.scenario)
+        slot = WorldSlot(world, role, key)
+        uris.append(register(replace(base, scenario=world.scenario, slot=slot), f"{key}-{role}"))
+    return uris[0], uris[1]
+
+
+def running_world(uri: str) -> TwoDroneWorld | None:
+    """The two-drone world behind ``uri`` (once one of its drones has connected)."""
+    match = _URI.match(uri)
+    config = None if match is None else _registry.get(match.group(1))
+    if config is None or config.slot is None:
+        return None
+    return _worlds.get(config.slot.key)
+
+
+def _world(slot: WorldSlot) -> tuple[TwoDroneWorld, float]:
+    """The slot's world (built at its first connection) and its clock's zero (monotonic s)."""
+    with _lock:
+        if slot.key not in _worlds:
+            _worlds[slot.key] = TwoDroneWorld(slot.world)
+            _world_t0[slot.key] = time.monotonic()
+        return _worlds[slot.key], _world_t0[slot.key]
 
 
 def running_firmware(uri: str) -> VirtualFirmware | None:
@@ -171,15 +243,21 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._statistics_cb = radio_link_statistics_callback
         self._error_cb = link_error_callback
         self._rng = np.random.default_rng(cfg.seed + 7919)
-        drone = SimDrone(
-            cfg.scenario, cfg.drone, cfg.params, cfg.firmware, np.random.default_rng(cfg.seed)
-        )
         options = cfg.firmware_options
         if cfg.faults.freeze_estimator_at_s is not None:
             options = FirmwareOptions(options.silent_params, cfg.faults.freeze_estimator_at_s)
-        self.firmware = VirtualFirmware(drone, options)
+        if cfg.slot is None:
+            drone = SimDrone(
+                cfg.scenario, cfg.drone, cfg.params, cfg.firmware, np.random.default_rng(cfg.seed)
+            )
+            self.firmware = VirtualFirmware(drone, options)
+            self._t0 = time.monotonic()
+        else:
+            world, self._t0 = _world(cfg.slot)
+            self.firmware = VirtualFirmware(world.drone(cfg.slot.role), options, world)
+            world.listen(cfg.slot.role, self.firmware.on_step)
         _running[name] = self.firmware
-        self._t0 = time.monotonic()
+        self._last_through_s = self.now()  # a drone joining a running world is not silent
         self._thread = threading.Thread(target=self._run, name=f"virtual-cf-{name}", daemon=True)
         self._thread.start()
 

@@ -22,8 +22,12 @@ LOG 5        0 TOC     v2 info (+ 16 blocks, 128 operations) / items (type codes
              2 data    [block, timestamp ms (3 bytes LE), values as fetched]
 COMMANDER 3  0 rpyt    ``<fffH`` roll, -pitch (cflib's sign), yaw rate, thrust
 GENERIC 7    0 / 1     type 0: stop setpoint / meta 0: notify setpoint stop
+SETPOINT_HL  0         ``COMMAND_TAKEOFF_2`` ``<BBff?f``, ``COMMAND_LAND_2`` ``<BBff?f``,
+8                      ``COMMAND_GO_TO_2`` ``<BBBBfffff``, ``COMMAND_STOP`` ``<BB``
+                       (:mod:`~cf_overtake.hardware.sim_high_level`); no answer
 SUPERVISOR 9 0 info    [0x0C] -> [0x8C, bitfield uint16 LE]
-             1 command [0x01, arm] -> [0x81, success, is armed]; [0x03] emergency stop
+             1 command [0x01, arm] -> [0x81, success, is armed]; [0x03] emergency stop;
+                       [0x04] emergency-stop watchdog fed
 ============ ========= ===================================================================
 
 The drone behind it is a :class:`~cf_overtake.hardware.sim_drone.SimDrone` (the
@@ -35,14 +39,17 @@ from __future__ import annotations
 
 import errno
 import struct
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from cf_overtake import quaternion as quat
 from cf_overtake.hardware.conversions import STATE_ESTIMATE_VARIABLES, AttitudeSetpoint
 from cf_overtake.hardware.sim_drone import SimDrone
+from cf_overtake.hardware.sim_high_level import HL_COMMAND
 from cf_overtake.hardware.virtual_cf.toc import LogVariable, Parameter, Toc, log_format
 
 __all__ = ["VirtualFirmware", "FirmwareOptions", "Packet", "PROTOCOL_VERSION", "Port"]
@@ -65,6 +72,7 @@ class Port:
     MEM = 4
     LOG = 5
     GENERIC = 7
+    SETPOINT_HL = 8
     SUPERVISOR = 9
     PLATFORM = 13
     LINKCTRL = 15
@@ -108,10 +116,17 @@ class VirtualFirmware:
 
     :param drone: the simulated drone, at firmware time 0.
     :param options: failures to emulate.
+    :param world: the world the drone shares with another one (it steps them both:
+        :class:`~cf_overtake.hardware.two_drone_world.TwoDroneWorld`); None: its own.
     """
 
-    def __init__(self, drone: SimDrone, options: FirmwareOptions | None = None) -> None:
+    def __init__(
+        self, drone: SimDrone, options: FirmwareOptions | None = None, world: Any = None
+    ) -> None:
         self.drone = drone
+        self.world = world
+        self.lock = world.lock if world is not None else threading.RLock()
+        self._outbox: list[Packet] = []
         self.options = options or FirmwareOptions()
         self.counters = _Counters()
         self.history: list[tuple[float, np.ndarray, bool]] = []
@@ -179,20 +194,30 @@ class VirtualFirmware:
 
     # ------------------------------------------------------------------ time
     def advance_to(self, t_s: float) -> list[Packet]:
-        """Step the drone up to firmware time t_s (s); the log packets due on the way."""
-        out: list[Packet] = []
-        dt = self.drone.config.physics_dt_s
-        while self.drone.t + dt <= t_s + 1e-9:
-            self.drone.step()
-            t = self.drone.t
-            if t + 1e-9 >= self._next_history_s:
-                self._next_history_s += 0.02
-                self.history.append((t, self.drone.true_state(), self.drone.fw.motors_enabled))
-            for block_id, block in self._blocks.items():
-                if block.running and t + 1e-9 >= block.next_s:
-                    block.next_s += block.period_s
-                    out.append(self._log_data(block_id, block, t))
+        """Step the drone (and the other drone of a shared world) up to firmware time
+        t_s (s); the log packets due on the way."""
+        with self.lock:
+            if self.world is not None:
+                self.world.advance_to(t_s)
+            else:
+                dt = self.drone.config.physics_dt_s
+                while self.drone.t + dt <= t_s + 1e-9:
+                    try:
+                        self.drone.step()
+                    finally:
+                        self.on_step(self.drone.t)
+            out, self._outbox = self._outbox, []
         return out
+
+    def on_step(self, t: float) -> None:
+        """After each physics step at time t (s): the history, the log packets due."""
+        if t + 1e-9 >= self._next_history_s:
+            self._next_history_s += 0.02
+            self.history.append((t, self.drone.true_state(), self.drone.fw.motors_enabled))
+        for block_id, block in self._blocks.items():
+            if block.running and t + 1e-9 >= block.next_s:
+                block.next_s += block.period_s
+                self._outbox.append(self._log_data(block_id, block, t))
 
     def _log_data(self, block_id: int, block: _Block, t_s: float) -> Packet:
         timestamp = int(round(t_s * 1e3)) & 0xFFFFFF
@@ -209,6 +234,10 @@ class VirtualFirmware:
     # ------------------------------------------------------------------ packets
     def handle(self, port: int, channel: int, data: bytes) -> list[Packet]:
         """The firmware's answers to one packet from the host (at the drone's time)."""
+        with self.lock:
+            return self._handle(port, channel, data)
+
+    def _handle(self, port: int, channel: int, data: bytes) -> list[Packet]:
         match port:
             case Port.LINKCTRL:
                 return self._linkctrl(channel, data)
@@ -231,7 +260,30 @@ class VirtualFirmware:
                 return []
             case Port.SUPERVISOR:
                 return self._supervisor(channel, data)
+            case Port.SETPOINT_HL if channel == 0 and data:
+                self._high_level(data)
+                return []
         return []
+
+    def _high_level(self, data: bytes) -> None:
+        """One high-level commander packet (cflib's layouts); unknown ones are ignored."""
+        command, t = data[0], self.drone.t
+        match command:
+            case c if c == HL_COMMAND["takeoff"] and len(data) >= 15:
+                _, _, height, _, _, duration = struct.unpack("<BBff?f", data[:15])
+                self.drone.fw.receive(t, ("takeoff", height, duration))
+            case c if c == HL_COMMAND["land"] and len(data) >= 15:
+                _, _, height, _, _, duration = struct.unpack("<BBff?f", data[:15])
+                self.drone.fw.receive(t, ("land", height, duration))
+            case c if c == HL_COMMAND["go_to"] and len(data) >= 24:
+                _, _, relative, linear, x, y, z, _, duration = struct.unpack(
+                    "<BBBBfffff", data[:24]
+                )
+                self.drone.fw.receive(
+                    t, ("go_to", (x, y, z), duration, bool(relative), bool(linear))
+                )
+            case c if c == HL_COMMAND["stop"]:
+                self.drone.fw.receive(t, ("hl_stop",))
 
     def _linkctrl(self, channel: int, data: bytes) -> list[Packet]:
         if channel == 0:
@@ -342,6 +394,8 @@ class VirtualFirmware:
             return [(Port.SUPERVISOR, 1, bytes([0x81, int(armed == wanted), int(armed)]))]
         if channel == 1 and command == 0x03:  # emergency stop: latched until reboot
             self.drone.fw.shutdown = True
+        if channel == 1 and command == 0x04:  # the emergency-stop watchdog fed
+            self.drone.fw.receive(self.drone.t, "watchdog")
         return []
 
     # ------------------------------------------------------------------ inspection
