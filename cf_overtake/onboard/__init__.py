@@ -10,7 +10,11 @@ One job per module:
   :mod:`ctypes` binding.
 - :mod:`~cf_overtake.onboard.reference`: the torch student and held-out episodes.
 - :mod:`~cf_overtake.onboard.compare`: the host build against the references.
-- :mod:`~cf_overtake.onboard.arm`: the Cortex-M4F build, its size and cycle estimate.
+- :mod:`~cf_overtake.onboard.arm`: the Cortex-M4F build, its size;
+  :mod:`~cf_overtake.onboard.cycles`: the cycle estimate from its disassembly.
+- :mod:`~cf_overtake.onboard.app`: the Crazyflie firmware app around the policy
+  (``app/``: an out-of-tree app; ``app/host/``: the firmware's test double).
+- :mod:`~cf_overtake.onboard.export`: the export as one call (the script's config).
 
 ``python scripts/export_onboard.py --student agents/student_attitude.zip --out DIR``
 is the command line; docs/onboard.md the figures.

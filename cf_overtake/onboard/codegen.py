@@ -58,7 +58,7 @@ _OBS_INDICES = {
 }
 
 
-def _f32(value: float) -> str:
+def f32_literal(value: float) -> str:
     """A float32 literal that round-trips."""
     text = f"{float(np.float32(value)):.9g}"
     if not any(ch in text for ch in ".en"):
@@ -74,7 +74,7 @@ def _f64(value: float) -> str:
 
 
 def _array(values: Iterable[float], per_line: int = 6) -> str:
-    items = [_f32(v) for v in values]
+    items = [f32_literal(v) for v in values]
     lines = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
     return "    " + ",\n    ".join(lines)
 
@@ -110,10 +110,10 @@ def model_header(model: OnboardModel) -> str:
     lines += [
         "",
         "/* canonical frame (cf_overtake/policies/canonical.py) */",
-        f"#define CFO_BOUND_M {_f32(canonical.BOUND_M)}",
-        f"#define CFO_WALL_RANGE_M {_f32(canonical.WALL_RANGE_M)}",
-        f"#define CFO_HEADING_EPS {_f32(canonical._EPS)}",
-        f"#define CFO_TANH_SATURATE {_f32(TANH_SATURATE)}",
+        f"#define CFO_BOUND_M {f32_literal(canonical.BOUND_M)}",
+        f"#define CFO_WALL_RANGE_M {f32_literal(canonical.WALL_RANGE_M)}",
+        f"#define CFO_HEADING_EPS {f32_literal(canonical._EPS)}",
+        f"#define CFO_TANH_SATURATE {f32_literal(TANH_SATURATE)}",
         "",
         "/* the map to send_setpoint (cf_overtake/envs/actions.py, hardware/conversions.py) */",
         f"#define CFO_MAX_TILT_RAD {_f64(MAX_TILT_RAD)}",

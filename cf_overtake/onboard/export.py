@@ -43,6 +43,11 @@ class ExportConfig:
         default=False,
         metadata={"help": "build for the Cortex-M4F (arm-none-eabi-gcc): flash, RAM, cycles"},
     )
+    app: bool = field(
+        default=False,
+        metadata={"help": "also write the Crazyflie firmware app (OUT/app: an out-of-tree app "
+                  "with the policy; build it in a firmware checkout, docs/onboard.md)"},
+    )  # fmt: skip
     json: str | None = field(
         default=None,
         metadata={"help": f"the figures' JSON (default: OUT/{FIGURES_FILE} when measured)"},
@@ -74,6 +79,15 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _env_control_dt_s() -> float:
+    """The env's default control period (s): what a student without one was trained at."""
+    import inspect
+
+    from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
+
+    return float(inspect.signature(CfOvertakeEnv.__init__).parameters["control_dt_s"].default)
+
+
 def run_export(config: ExportConfig) -> dict[str, Any]:
     """Write the C sources; with ``check_observations`` the host comparison, with
     ``arm`` the Cortex-M4F build; returns the figures (and writes them as JSON if any
@@ -97,6 +111,13 @@ def run_export(config: ExportConfig) -> dict[str, Any]:
         "multiply_adds": model.multiply_adds,
         "sources": [str(f) for f in files],
     }
+    if config.app:
+        from cf_overtake.onboard.app import export_app
+        from cf_overtake.policies.student_file import read_description
+
+        env = read_description(config.student).env_options
+        control_dt_s = float(env.get("control_dt_s", _env_control_dt_s()))
+        figures["app"] = [str(f) for f in export_app(model, out / "app", control_dt_s)]
     measured = False
     if config.check_observations:
         from cf_overtake.onboard.compare import compare_host
