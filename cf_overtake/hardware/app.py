@@ -35,12 +35,14 @@ from cf_overtake.hardware.fly_args import (
     parse_faults,
     parse_seeds,
 )
-from cf_overtake.hardware.fly_links import make_link as _make_link
+from cf_overtake.hardware.fly_links import make_links
 from cf_overtake.hardware.fly_links import sim_config as _sim_config
 from cf_overtake.hardware.fly_policy import PolicyLoadError, fly_mpc_settings, policy_control
 from cf_overtake.hardware.fly_policy import load_fly_policy as _load_policy
 from cf_overtake.hardware.link import LinkError, SimulationUnstableError
+from cf_overtake.hardware.obstacle_drone import ObstacleDrone
 from cf_overtake.hardware.sim_link import SimLink
+from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
 from cf_overtake.hardware.telemetry import FlightLog, LiveView, plot_flight
 from cf_overtake.jsonio import dumps, write_json
 
@@ -67,6 +69,21 @@ def _flight_config(args: FlyArgs) -> FlightConfig:
         dry_run=args.dry_run,
         threaded_policy=not (args.sim and args.fast),
     )
+
+
+def _make_link(args: FlyArgs, scenario: Any) -> tuple[Any, Any]:
+    """The ego's link and the obstacle drone's, or None (the seam tests patch)."""
+    return make_links(args, scenario)
+
+
+def _obstacle_drone(
+    link: Any, scenario: Any, config: FlightConfig, log: FlightLog
+) -> ObstacleDrone | None:
+    """The obstacle drone on its open link (None without one)."""
+    if link is None:
+        return None
+    supervisor = SafetySupervisor(SupervisorConfig.from_params())
+    return ObstacleDrone(link, scenario, config, supervisor, log=log)
 
 
 def _write_json(summary: dict[str, Any], path: str | None) -> None:
@@ -125,16 +142,20 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     check_args(args)
     scenario = make_scenario(args.scenario, _rng(args.seed))
     config = _flight_config(args)
-    link = _make_link(args, scenario)
+    link, obstacle_link = _make_link(args, scenario)
     live = LiveView(enabled=args.live)
     log = FlightLog()
     start = time.monotonic()
     saved: dict[str, str] = {}
     try:
-        with link:
+        with contextlib.ExitStack() as links:
+            links.enter_context(link)
+            if obstacle_link is not None:
+                links.enter_context(obstacle_link)
             policy = _load_policy(args, config)
             config = replace(config, control=policy_control(policy, args.control))
-            result = fly(link, policy, scenario, config, live=live, log=log)
+            obstacle = _obstacle_drone(obstacle_link, scenario, config, log)
+            result = fly(link, policy, scenario, config, live=live, log=log, obstacle=obstacle)
             if isinstance(link, SimLink):  # --sim --fast: let the drone settle
                 try:
                     link.run_for(1.0)
@@ -150,6 +171,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
             saved = _save_log(log, args.out_dir)
     summary = {
         "mode": "sim" if args.sim else "radio",
+        "obstacle": "drone" if obstacle_link is not None else "planned",
         "fast": args.fast,
         "policy": args.policy,
         "control": config.control,

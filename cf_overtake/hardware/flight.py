@@ -10,6 +10,13 @@
     -> ``send_stop_setpoint`` then ``send_notify_setpoint_stop`` -> (the caller closes
     the link)
 
+With an obstacle drone (:class:`~cf_overtake.hardware.obstacle_drone.ObstacleDrone`):
+its pre-flight checks come first, then the ego's; it takes off and is in place and
+steady before the ego arms; the ego's hand-over waits for it to be steady; each tick its
+verdict (link, estimate, battery, path) is checked and any fault lands the ego; when the
+ego lands, the obstacle lands too (or holds until the ego is down if they are close);
+after the ego's loop it is landed and stopped on every exit path.
+
 The stop sequence is sent on every exit path once the drone is armed: a normal
 landing, a safety stop, an exception anywhere, a second Ctrl-C. The
 :class:`~cf_overtake.hardware.supervisor.SafetySupervisor` is consulted every tick;
@@ -51,6 +58,7 @@ from cf_overtake.hardware.link import (
     SimulationUnstableError,
     StateEstimate,
 )
+from cf_overtake.hardware.obstacle_drone import ObstacleSource, PlannedObstacle
 from cf_overtake.hardware.policy_runner import PolicyError, PolicyRunner
 from cf_overtake.hardware.references import (
     BlindLanding,
@@ -96,8 +104,10 @@ class _Flight:
         firmware: FirmwareParams,
         live: LiveView,
         log: FlightLog | None = None,
+        obstacle: ObstacleSource | None = None,
     ) -> None:
         self.link = link
+        self.obstacle_source = obstacle or PlannedObstacle(scenario)
         self.scenario = scenario
         self.config = config
         self.supervisor = supervisor
@@ -143,8 +153,9 @@ class _Flight:
         return self.link.now() - self.t0
 
     def obstacle(self, t_rel: float) -> tuple[np.ndarray, np.ndarray]:
-        t_policy = 0.0 if math.isnan(self.policy_t0) else max(t_rel - self.policy_t0, 0.0)
-        return self.scenario.obstacle_state(t_policy)
+        """The obstacle the policy sees (m, m/s): a drone's measurement, or the plan."""
+        view = self.obstacle_source.view(self.link.now())
+        return view.position_m, view.velocity_mps
 
     def to_setpoint(self, target: AttitudeCommand) -> AttitudeSetpoint:
         return attitude_to_setpoint(
@@ -165,6 +176,8 @@ class _Flight:
         self.phase_t0 = t_rel
         if phase == Phase.LAND and self.last_state is not None:
             self.land_origin = self.last_state[:3].copy()
+        if phase in (Phase.LAND, Phase.BLIND_LAND) and self.last_state is not None:
+            self.obstacle_source.on_ego_landing(self.link.now(), self.last_state[:3])
         if phase == Phase.BLIND_LAND:
             self.blind = self._blind_profile(t_rel)
 
@@ -182,9 +195,11 @@ class _Flight:
             estimate = wait_for_settled_estimate(self.link, self.config)
             self.supervisor.preflight(self.link.battery_voltage())
             self.last_state = estimate.state
+            self.obstacle_source.preflight(estimate.state[:3])
             if self.config.dry_run:
                 return self.dry_run()
             check_firmware_supervisor(self.link, self.log, before_arming=True)
+            self.obstacle_source.take_off()  # in place and steady before the ego arms
             arm(self.link, self.config, self.log, on_request=self._armed)
             self.link.send_setpoint(ZERO_SETPOINT)  # unlock the thrust
             self.t0 = self.link.now()
@@ -198,7 +213,10 @@ class _Flight:
             self.result.reached_target = False
         finally:
             self.send_stop()  # on every exit path once armed: stop, then notify
-            self.finish()
+            try:
+                self.obstacle_source.finish(str(self.result.outcome))
+            finally:
+                self.finish()
         return self.result
 
     def loop(self) -> None:
@@ -240,6 +258,12 @@ class _Flight:
         t_rel = self.now_rel()
         estimate = self.link.latest_estimate()
         verdict = self._verdict(estimate, check_floor=self.phase == Phase.POLICY)
+        obstacle_verdict = self.obstacle_source.tick(self.link.now())
+        if obstacle_verdict.action != SafetyAction.CONTINUE and self.phase in (
+            Phase.TAKEOFF,
+            Phase.POLICY,
+        ):  # the obstacle not doing its part (or not seen): the ego's policy ends
+            self.enter(Phase.LAND, t_rel, obstacle_verdict.reason)
         if estimate is not None and np.all(np.isfinite(estimate.state)):
             self.last_state = estimate.state  # a non-finite one is no estimate (stale)
             self.last_estimate_s = estimate.received_s
@@ -319,7 +343,8 @@ class _Flight:
         off_by = float(np.linalg.norm(state[:3] - self.start))
         if tau >= plan.duration_s:
             speed = float(np.linalg.norm(state[7:10]))
-            if off_by < cfg.settle_tolerance_m and speed < 0.1:
+            steady = self.obstacle_source.ready(self.link.now())
+            if off_by < cfg.settle_tolerance_m and speed < 0.1 and steady:
                 if math.isnan(self.settled_since):
                     self.settled_since = t_rel
                 if t_rel - self.settled_since >= cfg.settle_s:
@@ -369,6 +394,7 @@ class _Flight:
         self.result.hover_thrust_scale = self.thrust_scale()
         self.runner.reset()
         self.policy_t0 = t_rel
+        self.obstacle_source.start_path(self.link.now())
         self.policy_tick = 0
         self.prev_action = np.zeros(4, dtype=np.float32)
         self.enter(Phase.POLICY, t_rel, "policy flying")
@@ -494,7 +520,8 @@ class _Flight:
         return self.result
 
     def _record(self, t_rel: float, state: np.ndarray, verdict: Verdict) -> TickRecord:
-        obstacle_p, _ = self.obstacle(t_rel)
+        view = self.obstacle_source.view(self.link.now())
+        obstacle_p = view.position_m
         stats = self.link.stats()
         true_state = self.link.true_state()
         return TickRecord(
@@ -510,6 +537,7 @@ class _Flight:
             latency_ms=stats.latency_ms,
             packet_loss=stats.packet_loss,
             true_state=None if true_state is None else np.array(true_state, dtype=float),
+            obstacle_view=view,
         )
 
     def finish(self) -> None:
@@ -517,6 +545,10 @@ class _Flight:
         self.live.close()
         r = self.result
         r.counters = self.supervisor.counters
+        r.obstacle_outcome, r.obstacle_reason = (
+            self.obstacle_source.outcome,
+            self.obstacle_source.reason,
+        )
         r.flight_time_s = self.now_rel() if self.t0 else 0.0
         summarise_flight(r, self.log, self.compute_ms)
         self.log.metadata.update(
@@ -539,6 +571,7 @@ def fly(
     firmware: FirmwareParams = DEFAULT_FIRMWARE,
     live: LiveView | None = None,
     log: FlightLog | None = None,
+    obstacle: ObstacleSource | None = None,
 ) -> FlightResult:
     """Fly one flight on an **open** link (see the module doc for the sequence).
 
@@ -550,6 +583,8 @@ def fly(
     :param live: the live terminal view (none if None).
     :param log: the flight log to append to (the caller's, so it survives a Ctrl-C);
         a new one if None.
+    :param obstacle: the obstacle: a drone (:class:`~cf_overtake.hardware.obstacle_drone.
+        ObstacleDrone`, on its own open link) or None, the scenario's planned path.
     :raises LinkError: no estimate, low battery (:class:`LowBatteryError`), link errors.
     :raises KeyboardInterrupt: on a second Ctrl-C, after the stop sequence was sent.
     """
@@ -563,5 +598,6 @@ def fly(
         firmware,
         live or LiveView(enabled=False),
         log,
+        obstacle,
     )
     return flight.run()

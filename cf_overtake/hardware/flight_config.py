@@ -156,6 +156,15 @@ class FlightResult:
     """Hover thrust the take-off measured over the nominal weight (-); the policy's
     thrust is scaled by it."""
     interrupted: bool = False
+    min_true_separation_m: float = float("nan")
+    """Closest the two true states came over the flight (m), simulator with an obstacle
+    drone only: the clearance that counts."""
+    max_obstacle_tracking_error_m: float = float("nan")
+    """Largest distance of the measured obstacle drone from its path while the policy
+    flew (m); nan without an obstacle drone."""
+    obstacle_outcome: str = ""
+    """How the obstacle drone ended ("landed", "stopped"); "" without one."""
+    obstacle_reason: str = ""
     counters: SupervisorCounters = field(default_factory=SupervisorCounters)
     log: FlightLog = field(default_factory=FlightLog)
 

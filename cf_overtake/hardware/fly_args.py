@@ -133,6 +133,10 @@ class FlyArgs:
         .toml, flown as it is); mpc in attitude mode flies agents/mpc_fly.toml.
     :param uri: Crazyflie URI, radio://... or usb://...; none = $CFLIB_URI or
         radio://0/80/2M/E7E7E7E7E7 (not with --sim).
+    :param obstacle_uri: the obstacle is a second Crazyflie at this URI (e.g.
+        radio://0/80/2M/E7E7E7E7E8: the same Crazyradio and channel, another address),
+        flown by its high-level commander along the scenario's obstacle path; the
+        policy sees its measured state (docs/two_drones.md). None = the planned obstacle.
     :param sim: fly the simulated Crazyflie instead of the radio.
     :param fast: in simulation, run as fast as possible instead of in real time.
     :param dry_run: connect, log and print the setpoints; never command the motors.
@@ -172,6 +176,9 @@ class FlyArgs:
         (0..1); the radio retries up to 3 times.
     :param sim_silent_params: virtual Crazyflie: never answer reads of this parameter
         (repeatable).
+    :param sim_obstacle_drone: virtual Crazyflie: the obstacle is a second virtual
+        Crazyflie in the same MuJoCo world (its own link, a rigid body that can be hit,
+        downwash on), flown as --obstacle-uri flies a real one.
     :param trust_pickled_student: also load SB3 student zips without cf-overtake's JSON
         description, with PPO.load: this RUNS CODE stored in the file (only for files
         you trust; docs/student.md §7).
@@ -183,6 +190,7 @@ class FlyArgs:
 
     policy: str = "mpc"
     uri: str | None = None
+    obstacle_uri: str | None = _option(None, metavar="URI")
     sim: bool = False
     fast: bool = False
     dry_run: bool = False
@@ -215,6 +223,7 @@ class FlyArgs:
     sim_silent_params: tuple[str, ...] = _option(
         (), "--sim-silent-param", sim=True, repeat=True, metavar="NAME"
     )
+    sim_obstacle_drone: bool = _option(False, sim=True)
     trust_pickled_student: bool = False
 
     @property
@@ -294,6 +303,24 @@ def check_args(args: FlyArgs) -> None:
         raise ValueError(
             "--uri names a real Crazyflie, --sim flies a simulated one: drop one of them"
         )
+    if args.obstacle_uri is not None and args.sim:
+        raise ValueError(
+            "--obstacle-uri names a real Crazyflie; in simulation the obstacle drone is "
+            "--sim-obstacle-drone"
+        )
+    if args.obstacle_uri is not None:
+        check_uri(args.obstacle_uri, "--obstacle-uri")
+        if args.obstacle_uri == (args.uri or os.environ.get("CFLIB_URI")):
+            raise ValueError(
+                f"--obstacle-uri {args.obstacle_uri} is the ego's URI too: give each "
+                "Crazyflie its own address (e.g. ...E7E7E7E7E7 and ...E7E7E7E7E8)"
+            )
+    if args.sim_obstacle_drone and (args.fast or args.faults):
+        raise ValueError(
+            "--sim-obstacle-drone flies two virtual Crazyflies behind cflib, in real "
+            "time: drop --fast (and --faults: the two-drone faults are "
+            "cf_overtake.hardware.two_drone_faults)"
+        )
     if args.uri is not None:
         check_uri(args.uri, "--uri")
     elif not args.sim and os.environ.get("CFLIB_URI"):
@@ -335,7 +362,12 @@ def check_args(args: FlyArgs) -> None:
     ):
         if value is not None and not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} is a time in s, >= 0; got {value}")
-    sim_only_drone = (*SIM_DRONE_FIELDS, "sim_attempt_loss", "sim_silent_params")
+    sim_only_drone = (
+        *SIM_DRONE_FIELDS,
+        "sim_attempt_loss",
+        "sim_silent_params",
+        "sim_obstacle_drone",
+    )
     if not args.sim and any(
         getattr(args, name) != field_default(FlyArgs, name) for name in sim_only_drone
     ):

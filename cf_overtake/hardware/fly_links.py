@@ -8,6 +8,10 @@ options                     link
                             (:mod:`cf_overtake.hardware.virtual_cf`), real time
 ``--sim --fast``,           :class:`~cf_overtake.hardware.sim_link.SimLink`, simulated time
 ``--faults``                (as fast as possible)
+``--obstacle-uri URI``      a second ``CflibLink`` for the obstacle Crazyflie (the radio)
+``--sim                     two virtual Crazyflies in one MuJoCo world
+--sim-obstacle-drone``      (:mod:`~cf_overtake.hardware.two_drone_world`), a ``CflibLink``
+                            each, real time
 =========================== ================================================================
 """
 
@@ -19,7 +23,7 @@ from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.fly_args import SIM_DRONE_FIELDS, FlyArgs
 from cf_overtake.hardware.link import Link
 
-__all__ = ["make_link", "sim_config"]
+__all__ = ["make_link", "make_links", "sim_config"]
 
 
 def _faults(args: FlyArgs) -> Any:
@@ -89,6 +93,63 @@ def _virtual_crazyflie(args: FlyArgs, scenario: Scenario) -> Link:
         return None if firmware is None else firmware.true_state()
 
     return CflibLink(uri, probe=False, param_timeout_s=args.param_timeout_s, truth=truth)
+
+
+def _virtual_pair(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link]:
+    """``--sim --sim-obstacle-drone``: two virtual Crazyflies in one world, each behind
+    cflib on its own link (the ego's radio settings and faults on the ego's link)."""
+    from cf_overtake.hardware.cflib_link import CflibLink
+    from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE, TwoDroneWorldConfig
+    from cf_overtake.hardware.virtual_cf.driver import (
+        VirtualCrazyflieConfig,
+        VirtualRadio,
+        install,
+        register_two_drones,
+        running_world,
+    )
+    from cf_overtake.hardware.virtual_cf.firmware import FirmwareOptions
+
+    install()
+    world = TwoDroneWorldConfig(scenario, ego=_drone_config(args), seed=args.seed)
+    radio = VirtualRadio(
+        uplink_latency_s=args.uplink_ms / 1e3,
+        downlink_latency_s=args.downlink_ms / 1e3,
+        attempt_loss=args.sim_attempt_loss,
+    )
+    ego = VirtualCrazyflieConfig(
+        scenario,
+        firmware_options=FirmwareOptions(silent_params=args.sim_silent_params),
+        radio=radio,
+        faults=_faults(args),
+        seed=args.seed,
+    )
+    obstacle = VirtualCrazyflieConfig(scenario, radio=radio, seed=args.seed + 1)
+    uris = register_two_drones(world, ego, obstacle)
+
+    def truth(uri: str, role: str) -> Any:
+        def read() -> Any:
+            live = running_world(uri)
+            return None if live is None else live.drone(role).true_state()
+
+        return read
+
+    ego_link, obstacle_link = (
+        CflibLink(uri, probe=False, param_timeout_s=args.param_timeout_s, truth=truth(uri, role))
+        for uri, role in zip(uris, (EGO, OBSTACLE), strict=True)
+    )
+    return ego_link, obstacle_link
+
+
+def make_links(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link | None]:
+    """The ego's link and the obstacle drone's (None: the planned obstacle)."""
+    if args.sim and args.sim_obstacle_drone:
+        return _virtual_pair(args, scenario)
+    ego = make_link(args, scenario)
+    if args.obstacle_uri is None:
+        return ego, None
+    from cf_overtake.hardware.cflib_link import CflibLink
+
+    return ego, CflibLink(args.obstacle_uri, param_timeout_s=args.param_timeout_s)
 
 
 def make_link(args: FlyArgs, scenario: Scenario) -> Link:

@@ -11,7 +11,14 @@ state_*            SI    estimate used this tick (13: p m, q, v_body m/s, w rad/
 true_*             SI    simulator only: the true state (nan on the radio)
 setpoint_*         -     roll deg, pitch deg, yaw-rate deg/s, thrust cmd as sent
 action_*           -     the policy's action in [-1, 1] (nan outside the policy)
-obstacle_*         m     obstacle position (world)
+obstacle_*         m     the obstacle the policy saw (world): measured with an obstacle
+                         drone, planned without
+obstacle_vel_*     m/s   ... its velocity (world)
+obstacle_planned_* m     where the scenario's path had it
+obstacle_true_*    m     simulator only: the obstacle drone's true position (nan otherwise)
+obstacle_measured  -     1 if the obstacle was a drone's estimate
+obstacle_age_ms    ms    age of the obstacle drone's estimate (0 for a plan)
+obstacle_tracking_error_m m  measured - planned obstacle position (0 for a plan)
 dist_target_m      m     distance of the estimate to the target
 dist_obstacle_m    m     centre distance of the estimate to the obstacle
 compute_ms         ms    policy compute time (nan outside the policy)
@@ -31,7 +38,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -60,6 +67,8 @@ class TickRecord:
     latency_ms: float = float("nan")
     packet_loss: float = float("nan")
     true_state: np.ndarray | None = None
+    obstacle_view: Any = None
+    """The :class:`~cf_overtake.hardware.obstacle_drone.ObstacleView` of the tick."""
 
 
 @dataclass
@@ -106,6 +115,7 @@ class FlightLog:
             out[f"action_{i}"] = actions[:, i]
         for i, axis in enumerate("xyz"):
             out[f"obstacle_{axis}"] = obstacles[:, i]
+        out.update(self._obstacle_columns())
         for name in (
             "dist_target_m",
             "dist_obstacle_m",
@@ -116,6 +126,32 @@ class FlightLog:
         ):
             out[name] = np.array([getattr(r, name) for r in self.records], dtype=float)
         out["overrun"] = np.array([r.overrun for r in self.records], dtype=bool)
+        return out
+
+    def _obstacle_columns(self) -> dict[str, np.ndarray]:
+        n, nan3 = len(self.records), np.full(3, np.nan)
+        views = [r.obstacle_view for r in self.records]
+
+        def stack(get: Any) -> np.ndarray:
+            rows = [nan3 if v is None or get(v) is None else get(v) for v in views]
+            return np.array(rows, dtype=float).reshape(n, 3)
+
+        out: dict[str, np.ndarray] = {}
+        for name, get in (
+            ("obstacle_vel", lambda v: v.velocity_mps),
+            ("obstacle_planned", lambda v: v.planned_m),
+            ("obstacle_true", lambda v: v.true_m),
+        ):
+            columns = stack(get)
+            for i, axis in enumerate("xyz"):
+                out[f"{name}_{axis}"] = columns[:, i]
+        out["obstacle_measured"] = np.array([v is not None and v.measured for v in views])
+        out["obstacle_age_ms"] = np.array(
+            [np.nan if v is None else 1e3 * v.age_s for v in views], dtype=float
+        )
+        out["obstacle_tracking_error_m"] = np.array(
+            [np.nan if v is None else v.tracking_error_m for v in views], dtype=float
+        )
         return out
 
     def save(self, directory: Path, stem: str = "flight") -> dict[str, Path]:
@@ -215,7 +251,21 @@ def plot_flight(log: FlightLog, path: Path, title: str = "") -> Path:
     ax.plot(c["state_x"], c["state_y"], label="estimate")
     if np.any(np.isfinite(c["true_x"])):
         ax.plot(c["true_x"], c["true_y"], "--", label="true (sim)")
-    ax.plot(c["obstacle_x"], c["obstacle_y"], "r:", label="obstacle path")
+    measured = bool(np.any(c["obstacle_measured"]))
+    ax.plot(
+        c["obstacle_x"],
+        c["obstacle_y"],
+        "r:",
+        label="obstacle (measured)" if measured else "obstacle path",
+    )
+    if measured:
+        ax.plot(
+            c["obstacle_planned_x"],
+            c["obstacle_planned_y"],
+            "m--",
+            lw=0.8,
+            label="obstacle planned",
+        )
     ax.plot(
         c["obstacle_x"][-1:], c["obstacle_y"][-1:], "ro", ms=8, mfc="none", label="obstacle (end)"
     )

@@ -1,0 +1,482 @@
+"""The obstacle as a second Crazyflie, flown by its firmware's high-level commander.
+
+What the flight (:mod:`~cf_overtake.hardware.flight`) asks of the obstacle, one
+:class:`ObstacleSource` either way:
+
+- :class:`PlannedObstacle`: no drone, the scenario's path (the one-drone flight);
+- :class:`ObstacleDrone`: a Crazyflie on its own link, which the policy sees **as
+  measured**: its state estimate from its log stream (position, and the velocity turned
+  into the world frame), never the plan; both are logged side by side with the
+  tracking error.
+
+The obstacle drone's flight::
+
+    pre-flight: a settled estimate, the battery (with the sag), the firmware supervisor,
+        standing below its path's start (one world frame with the ego) and apart from
+        the ego -> arm -> emergency-stop watchdog fed from then on (a lost link stops
+        its motors within 1 s) -> take off (high-level commander) -> go to the path's
+        start -> in place and steady for ``steady_s`` -> (the ego takes off; at the
+        hand-over) the path: one linear ``go_to`` over the scenario's constant-velocity
+        segment, then it hovers at the end -> land when the ego lands -> stop.
+
+Its faults (link lost, a stale or frozen estimate, its supervisor's limits, drifting
+more than ``max_tracking_error_m`` off its path, e.g. pushed, or landing early) are
+verdicts the flight turns into an abort of the ego's policy: both land, the ego first
+if they are within ``close_m`` (the obstacle holds where it is until the ego is down).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import NamedTuple
+
+import numpy as np
+
+from cf_overtake import quaternion as quat
+from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.hardware.flight_checks import (
+    arm,
+    check_firmware_supervisor,
+    wait_for_settled_estimate,
+)
+from cf_overtake.hardware.flight_config import FlightConfig
+from cf_overtake.hardware.link import HighLevelCommander, Link, LinkError
+from cf_overtake.hardware.supervisor import SafetyAction, SafetySupervisor, Verdict
+from cf_overtake.hardware.telemetry import FlightLog
+from cf_overtake.params import DEFAULT_FIRMWARE
+
+__all__ = [
+    "ObstacleView",
+    "ObstacleSource",
+    "PlannedObstacle",
+    "ObstacleConfig",
+    "ObstaclePhase",
+    "ObstacleDrone",
+    "ObstacleError",
+]
+
+logger = logging.getLogger(__name__)
+
+CONTINUE = Verdict(SafetyAction.CONTINUE)
+
+
+class ObstacleError(LinkError):
+    """The obstacle drone cannot fly its part (where it stands, its take-off)."""
+
+
+class ObstacleView(NamedTuple):
+    """The obstacle this tick (world frame).
+
+    :param position_m: what the policy sees (m): measured with a drone, else planned.
+    :param velocity_mps: ... its velocity (m/s).
+    :param planned_m: where the scenario's path has it (m).
+    :param measured: the view is a drone's estimate.
+    :param age_s: age of that estimate (s); 0 for a plan.
+    :param true_m: a simulator's true position (m), None otherwise.
+    """
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    planned_m: np.ndarray
+    measured: bool
+    age_s: float
+    true_m: np.ndarray | None
+
+    @property
+    def tracking_error_m(self) -> float:
+        """How far the obstacle is from its plan (m); 0 for a plan."""
+        return float(np.linalg.norm(self.position_m - self.planned_m))
+
+
+class ObstacleSource:
+    """The obstacle of a flight; this base is :class:`PlannedObstacle`'s no-op hooks."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.path_t0_s = math.nan
+        self.outcome = ""
+        self.reason = ""
+
+    def planned(self, now_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The path's position (m) and velocity (m/s) now (at its start before it began)."""
+        t = 0.0 if math.isnan(self.path_t0_s) else now_s - self.path_t0_s
+        return self.scenario.obstacle_state(t)
+
+    def view(self, now_s: float) -> ObstacleView:
+        """What the policy sees and the log records now."""
+        p, v = self.planned(now_s)
+        return ObstacleView(p, v, p, False, 0.0, None)
+
+    def preflight(self, ego_position_m: np.ndarray) -> None:
+        """Before the ego arms: check the obstacle (raise a LinkError to refuse)."""
+
+    def take_off(self) -> None:
+        """Arm it, take it off and wait until it is in place and steady."""
+
+    def tick(self, now_s: float) -> Verdict:
+        """Each tick of the ego: keep it flying; a non-CONTINUE verdict aborts the policy."""
+        return CONTINUE
+
+    def ready(self, now_s: float) -> bool:
+        """In place and steady: the ego may hand over to its policy."""
+        return True
+
+    def start_path(self, now_s: float) -> None:
+        """The ego's policy starts: the obstacle starts its path."""
+        self.path_t0_s = now_s
+
+    def on_ego_landing(self, now_s: float, ego_position_m: np.ndarray) -> None:
+        """The ego begins to land (any reason): land, or hold if close."""
+
+    def finish(self, ego_outcome: str) -> None:
+        """The ego's flight loop has ended: land it (if it flies) and stop it."""
+
+
+class PlannedObstacle(ObstacleSource):
+    """The one-drone flight's obstacle: the scenario's path, nothing to fly."""
+
+
+class ObstaclePhase(StrEnum):
+    """Where the obstacle drone is."""
+
+    GROUND = "ground"
+    CLIMB = "climb"
+    MOVE = "move"
+    HOLD = "hold"
+    PATH = "path"
+    HOLD_FOR_EGO = "hold_for_ego"
+    LANDING = "landing"
+    LANDED = "landed"
+    LOST = "lost"
+
+
+_AIRBORNE = (
+    ObstaclePhase.CLIMB,
+    ObstaclePhase.MOVE,
+    ObstaclePhase.HOLD,
+    ObstaclePhase.PATH,
+    ObstaclePhase.HOLD_FOR_EGO,
+)
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """How the obstacle drone flies its part.
+
+    :param takeoff_s: the high-level take-off's duration (s).
+    :param transit_speed_mps: speed from above where it stands to its path's start (m/s).
+    :param steady_tolerance_m: in place: within this of the path's start (m) ...
+    :param steady_speed_mps: ... slower than this (m/s) ...
+    :param steady_s: ... for this long before the ego may start its policy (s).
+    :param ready_timeout_s: give up (land it, refuse the flight) if it is not in place
+        and steady this long after the take-off began (s).
+    :param max_tracking_error_m: farther than this from its path is a fault (m): the
+        ego's keep-out (3d = 0.138 m) plus margin; the ego's policy sees the measured
+        obstacle up to then.
+    :param stale_abort_s: the obstacle's estimate older than this aborts the ego's
+        policy (s); younger, the policy sees the last one (its age is in the log). 0.3 s:
+        at the scenarios' 0.12 m/s at most 3.6 cm of motion unseen; two real-time
+        virtual links on a loaded 2-core machine had gaps of 125 ms.
+    :param close_m: nearer to the ego than this when the ego lands: the obstacle holds
+        until the ego is down (m).
+    :param landing_speed_mps: the obstacle's landing speed (m/s).
+    :param landed_height_m: landed below this height above where it took off (m).
+    :param landing_timeout_s: stop its motors if it has not landed by then (s).
+    :param stand_tolerance_m: it must stand within this of below its path's start (m):
+        a drone farther off is elsewhere, or in another world frame.
+    :param min_apart_m: the two drones must stand at least this far apart (m).
+    :param watchdog_period_s: how often the emergency-stop watchdog is fed (s), from a
+        thread of its own from the arming on (the ego's arming and checks block the
+        flight's ticks for over a second).
+    """
+
+    takeoff_s: float = 2.5
+    transit_speed_mps: float = 0.2
+    steady_tolerance_m: float = 0.05
+    steady_speed_mps: float = 0.1
+    steady_s: float = 1.0
+    ready_timeout_s: float = 20.0
+    max_tracking_error_m: float = 0.3
+    stale_abort_s: float = 0.3
+    close_m: float = 0.6
+    landing_speed_mps: float = 0.3
+    landed_height_m: float = 0.03
+    landing_timeout_s: float = 8.0
+    stand_tolerance_m: float = 0.3
+    min_apart_m: float = 0.3
+    watchdog_period_s: float = 0.2
+
+
+class ObstacleDrone(ObstacleSource):
+    """A Crazyflie flying the scenario's obstacle path (see the module doc).
+
+    :param link: its link, open, a :class:`~cf_overtake.hardware.link.HighLevelCommander`.
+    :param scenario: its path.
+    :param flight: the flight's settings (the estimate's settling, the arming).
+    :param config: how it flies its part.
+    :param supervisor: its safety supervisor (stale estimate, fence, battery).
+    :param log: its pre-flight facts go into this log's metadata as ``obstacle_*``.
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        scenario: Scenario,
+        flight: FlightConfig,
+        supervisor: SafetySupervisor,
+        config: ObstacleConfig | None = None,
+        log: FlightLog | None = None,
+    ) -> None:
+        if not isinstance(link, HighLevelCommander):
+            raise TypeError(
+                f"the obstacle drone's link {type(link).__name__} has no high-level "
+                "commander: fly it through CflibLink (--obstacle-uri or --sim-obstacle-drone)"
+            )
+        super().__init__(scenario)
+        self.link: Link = link
+        self.commander: HighLevelCommander = link
+        self.flight = flight
+        self.config = config or ObstacleConfig()
+        self.supervisor = supervisor
+        self.log = log if log is not None else FlightLog()
+        self.phase = ObstaclePhase.GROUND
+        self.phase_t0_s = 0.0
+        self.phase_until_s = 0.0
+        self.armed = False
+        self.ground_z = 0.0
+        self.steady_since_s = math.nan
+        self._stop_feeding = threading.Event()
+        self._feeder: threading.Thread | None = None
+        self.start = np.asarray(scenario.obstacle_start_m, dtype=float)
+        self.end = np.asarray(scenario.obstacle_end_m, dtype=float)
+
+    # ------------------------------------------------------------------ measured
+    def measured(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Its estimate's position (m) and world velocity (m/s), or None before one."""
+        estimate = self.link.latest_estimate()
+        if estimate is None:
+            return None
+        state = estimate.state
+        return state[:3].copy(), quat.rotation_matrix(state[3:7]) @ state[7:10]
+
+    def view(self, now_s: float) -> ObstacleView:
+        planned_p, _ = self.planned(now_s)
+        measured = self.measured()
+        truth = self.link.true_state()
+        true_m = None if truth is None else np.asarray(truth, dtype=float)[:3]
+        if measured is None:  # before the first estimate (the pre-flight waits for one)
+            return ObstacleView(planned_p, np.zeros(3), planned_p, True, math.inf, true_m)
+        p, v = measured
+        age = self.supervisor.estimate_age_s(now_s)
+        return ObstacleView(p, v, planned_p, True, age, true_m)
+
+    # ------------------------------------------------------------------ before
+    def preflight(self, ego_position_m: np.ndarray) -> None:
+        try:
+            estimate = wait_for_settled_estimate(self.link, self.flight)
+            self.supervisor.preflight(self.link.battery_voltage())
+            check_firmware_supervisor(self.link, self.log, before_arming=True)
+        except LinkError as exc:
+            raise type(exc)(f"obstacle drone: {exc}") from exc
+        cfg = self.config
+        where = estimate.state[:3]
+        self.ground_z = float(where[2])
+        off = float(np.linalg.norm(where[:2] - self.start[:2]))
+        if not off <= cfg.stand_tolerance_m:
+            raise ObstacleError(
+                f"the obstacle drone stands at ({where[0]:.2f}, {where[1]:.2f}) m, {off:.2f} m "
+                f"from below its path's start ({self.start[0]:.2f}, {self.start[1]:.2f}) m: "
+                f"put it there (within {cfg.stand_tolerance_m} m), and check that both "
+                "drones' positioning uses the same world frame (origin and axes)"
+            )
+        apart = float(np.linalg.norm(np.asarray(ego_position_m)[:3] - where))
+        if not apart >= cfg.min_apart_m:
+            raise ObstacleError(
+                f"the two drones stand {apart:.2f} m apart (at least {cfg.min_apart_m} m "
+                "needed): are both estimates from the same drone, or is one URI wrong?"
+            )
+        self.log.metadata["obstacle_stand_m"] = ",".join(f"{v:.4f}" for v in where)
+
+    def take_off(self) -> None:
+        arm(self.link, self.flight, self.log, on_request=self._armed)
+        now = self.link.now()
+        self.commander.takeoff(float(self.start[2]), self.config.takeoff_s)
+        self._enter(ObstaclePhase.CLIMB, now, now + self.config.takeoff_s)
+        deadline = now + self.config.ready_timeout_s
+        while True:
+            now = self.link.now()
+            verdict = self.tick(now)
+            if verdict.action != SafetyAction.CONTINUE:
+                raise ObstacleError(f"obstacle drone, taking off: {verdict.reason}")
+            if self.ready(now):
+                return
+            if now > deadline:
+                raise ObstacleError(
+                    f"the obstacle drone was not in place and steady within "
+                    f"{self.config.ready_timeout_s:.0f} s of its take-off: landing it"
+                )
+            self.link.sleep_until(now + self.flight.control_dt_s)
+
+    def _armed(self) -> None:
+        self.armed = True
+        if self._feeder is None:  # its own thread: the ego's arming and waits block ticks
+            self._feeder = threading.Thread(
+                target=self._feed_watchdog, name="obstacle-watchdog", daemon=True
+            )
+            self._feeder.start()
+
+    def _feed_watchdog(self) -> None:
+        """Feed the emergency-stop watchdog every ``watchdog_period_s`` until stopped."""
+        while not self.link.link_lost:
+            try:
+                self.commander.feed_watchdog()
+            except LinkError:  # the link closed
+                return
+            if self._stop_feeding.wait(self.config.watchdog_period_s):
+                return
+
+    # ------------------------------------------------------------------ in flight
+    def tick(self, now_s: float) -> Verdict:
+        if self.phase in (ObstaclePhase.GROUND, ObstaclePhase.LANDED, ObstaclePhase.LOST):
+            return CONTINUE
+        self._advance(now_s)
+        verdict = self.supervisor.check(
+            now_s,
+            self.link.latest_estimate(),
+            link_lost=self.link.link_lost,
+            vbat_v=self.link.battery_voltage(),
+            check_floor=False,
+        )
+        if verdict.action == SafetyAction.LINK_LOST:
+            self._enter(ObstaclePhase.LOST, now_s)
+            self.outcome, self.reason = "stopped", "link lost: its watchdog stops it within 1 s"
+            return Verdict(SafetyAction.LINK_LOST, "obstacle drone: connection lost")
+        short_gap = verdict.action == SafetyAction.HOVER_LEVEL and (
+            self.supervisor.estimate_age_s(now_s) <= self.config.stale_abort_s
+        )  # the policy sees the last measurement, at most stale_abort_s old (logged)
+        if verdict.action != SafetyAction.CONTINUE and not short_gap:
+            return Verdict(verdict.action, f"obstacle drone: {verdict.reason}")
+        if self.phase == ObstaclePhase.PATH:
+            error = self.view(now_s).tracking_error_m
+            if not error <= self.config.max_tracking_error_m:
+                return Verdict(
+                    SafetyAction.LAND,
+                    f"obstacle drone {error:.2f} m off its path (limit "
+                    f"{self.config.max_tracking_error_m} m)",
+                )
+        return CONTINUE
+
+    def ready(self, now_s: float) -> bool:
+        return self.phase == ObstaclePhase.HOLD and (
+            not math.isnan(self.steady_since_s)
+            and now_s - self.steady_since_s >= self.config.steady_s
+        )
+
+    def start_path(self, now_s: float) -> None:
+        super().start_path(now_s)
+        duration = self.scenario.obstacle_duration_s
+        if duration > 0 and self.phase == ObstaclePhase.HOLD:
+            self.commander.go_to(self.end, duration, linear=True)
+        if self.phase == ObstaclePhase.HOLD:
+            self._enter(ObstaclePhase.PATH, now_s)
+
+    def on_ego_landing(self, now_s: float, ego_position_m: np.ndarray) -> None:
+        if self.phase not in _AIRBORNE or self.phase == ObstaclePhase.HOLD_FOR_EGO:
+            return
+        measured = self.measured()
+        here = self.start if measured is None else measured[0]
+        distance = float(np.linalg.norm(np.asarray(ego_position_m)[:3] - here))
+        if distance < self.config.close_m:  # the ego goes down first
+            self.commander.go_to(here, 1.0, linear=False)
+            self._enter(ObstaclePhase.HOLD_FOR_EGO, now_s)
+        else:
+            self._land(now_s)
+
+    def finish(self, ego_outcome: str) -> None:
+        try:
+            self._finish(ego_outcome)
+        except KeyboardInterrupt:
+            self._stop_motors()
+            raise
+        finally:
+            if self.phase not in (ObstaclePhase.LANDED, ObstaclePhase.LOST):
+                self._stop_motors()
+                if self.phase != ObstaclePhase.GROUND:
+                    self.outcome = self.outcome or "stopped"
+                    self.reason = self.reason or "not landed in time: motors stopped"
+
+    def _finish(self, ego_outcome: str) -> None:
+        if self.phase not in _AIRBORNE and self.phase != ObstaclePhase.LANDING:
+            return
+        now = self.link.now()
+        if self.phase == ObstaclePhase.HOLD_FOR_EGO and ego_outcome == "link_lost":
+            # The ego may still fly on its firmware's watchdog (level, then off at 2 s).
+            self._wait(now + DEFAULT_FIRMWARE.watchdog_lock_s + 0.5)
+        if self.phase in _AIRBORNE:
+            self._land(self.link.now())
+        deadline = self.link.now() + self.config.landing_timeout_s + 1.0
+        while self.phase == ObstaclePhase.LANDING and self.link.now() < deadline:
+            self.tick(self.link.now())
+            self.link.sleep_until(self.link.now() + self.flight.control_dt_s)
+
+    def _wait(self, until_s: float) -> None:
+        while self.link.now() < until_s and self.phase not in (ObstaclePhase.LOST,):
+            self.tick(self.link.now())
+            self.link.sleep_until(self.link.now() + self.flight.control_dt_s)
+
+    # ------------------------------------------------------------------ helpers
+    def _enter(self, phase: ObstaclePhase, now_s: float, until_s: float = math.nan) -> None:
+        if phase != self.phase:
+            logger.info("obstacle drone: %s -> %s", self.phase, phase)
+        self.phase, self.phase_t0_s, self.phase_until_s = phase, now_s, until_s
+        self.steady_since_s = math.nan
+
+    def _advance(self, now_s: float) -> None:
+        cfg = self.config
+        measured = self.measured()
+        match self.phase:
+            case ObstaclePhase.CLIMB if now_s >= self.phase_until_s:
+                here = self.start if measured is None else measured[0]
+                duration = max(
+                    float(np.linalg.norm(self.start - here)) / cfg.transit_speed_mps, 1.0
+                )
+                self.commander.go_to(self.start, duration, linear=False)
+                self._enter(ObstaclePhase.MOVE, now_s, now_s + duration)
+            case ObstaclePhase.MOVE if now_s >= self.phase_until_s:
+                self._enter(ObstaclePhase.HOLD, now_s)
+            case ObstaclePhase.HOLD if measured is not None:
+                p, v = measured
+                still = float(np.linalg.norm(p - self.start)) < cfg.steady_tolerance_m
+                if still and float(np.linalg.norm(v)) < cfg.steady_speed_mps:
+                    if math.isnan(self.steady_since_s):
+                        self.steady_since_s = now_s
+                else:
+                    self.steady_since_s = math.nan
+            case ObstaclePhase.LANDING if measured is not None:
+                landed = measured[0][2] < self.ground_z + cfg.landed_height_m
+                if landed or now_s > self.phase_until_s:
+                    self._stop_motors()
+                    self.outcome = "landed" if landed else "stopped"
+                    self.reason = self.reason or ("landed" if landed else "landing timed out")
+                    self._enter(ObstaclePhase.LANDED, now_s)
+
+    def _land(self, now_s: float) -> None:
+        measured = self.measured()
+        height = float(self.start[2] if measured is None else measured[0][2])
+        duration = max((height - self.ground_z) / self.config.landing_speed_mps, 1.0)
+        self.commander.land(self.ground_z, duration)
+        self._enter(ObstaclePhase.LANDING, now_s, now_s + self.config.landing_timeout_s)
+
+    def _stop_motors(self) -> None:
+        self._stop_feeding.set()
+        if not self.armed or self.link.link_lost:
+            return
+        try:
+            self.commander.stop_high_level()
+            self.link.send_stop()
+        except LinkError as exc:  # the link went meanwhile: its watchdog stops it
+            logger.warning("obstacle drone: stop not sent (%s)", exc)
