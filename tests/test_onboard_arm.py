@@ -48,6 +48,7 @@ def test_arm_build_links_without_libc_or_libm_and_scales_with_the_network(tmp_pa
     assert extra_macs < extra_cycles < 20 * extra_macs  # a few cycles per multiply-add
 
 
+@pytest.mark.slow  # compiling 299 kB of weights: seconds
 def test_shipped_student_fits_ram_but_not_flash(tmp_path: Path) -> None:
     """The 256 x 256 student's weights alone (299 kB) exceed the 256 kB budget."""
     report = _report(load_onboard_model(REPO / "agents" / "student_attitude.zip"), tmp_path)

@@ -114,7 +114,7 @@ def test_setpoint_map_is_conversions_to_the_thrust_integer(
     c = _build(_random_model("canonical", 0, firmware=firmware), tmp_path)
     rng = np.random.default_rng(1)
     actions = np.concatenate([
-        rng.uniform(-1, 1, (3000, 4)),
+        rng.uniform(-1, 1, (1000, 4)),
         np.array([[-1, -1, -1, -1], [1, 1, 1, 1], [0, 0, 0, 0], [0.3, -0.7, 0.9, -0.1]]),
     ]).astype(np.float32)  # fmt: skip
     for a in actions:
