@@ -12,7 +12,6 @@ Skipped without gcc.
 from __future__ import annotations
 
 import ctypes
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,12 @@ import pytest
 from cf_overtake.hardware.flight_config import FlightConfig
 from cf_overtake.hardware.supervisor import SupervisorConfig
 from cf_overtake.onboard import OnboardModel
-from cf_overtake.onboard.app import build_app_host_library, export_app
+from cf_overtake.onboard.app import (
+    AppCommand,
+    build_app_host_library,
+    encode_obstacle_packet,
+    export_app,
+)
 from cf_overtake.onboard.host import find_compiler
 
 pytestmark = pytest.mark.skipif(
@@ -79,9 +83,11 @@ class App:
         for i, v in enumerate(values):
             self.estimate[i] = v
 
-    def obstacle(self, pos_m=(1.0, 1.0, 0.5), vel_mps=(0.0, 0.0, 0.0), command: int = 0) -> None:
+    def obstacle(
+        self, pos_m=(1.0, 1.0, 0.5), vel_mps=(0.0, 0.0, 0.0), command=AppCommand.OBSTACLE
+    ) -> None:
         self.sequence = (self.sequence + 1) % 256
-        raw = struct.pack("<BB3f3f", command, self.sequence, *pos_m, *vel_mps)
+        raw = encode_obstacle_packet(self.sequence, pos_m, vel_mps, command)
         assert self.lib.cfo_host_push_packet(raw, len(raw)) == 1
 
     def run(self, ms: int, *, obstacle: bool) -> None:
@@ -191,6 +197,6 @@ def test_updates_coming_back_resume_the_policy_and_a_land_packet_lands(app: App)
     assert app.phase.value == HOLD
     app.run(2 * PERIOD_MS, obstacle=True)
     assert app.phase.value == POLICY
-    app.obstacle(command=1)
+    app.obstacle(command=AppCommand.LAND)
     app.run(PERIOD_MS, obstacle=False)
     assert app.phase.value == LAND

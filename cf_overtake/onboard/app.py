@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import math
 import shutil
+import struct
+from collections.abc import Sequence
+from enum import IntEnum
 from importlib import resources
 from pathlib import Path
 
@@ -23,7 +26,44 @@ from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action
 from cf_overtake.onboard.codegen import export_c, f32_literal
 from cf_overtake.onboard.model import OnboardModel
 
-__all__ = ["APP_FILES", "export_app", "app_config_header"]
+__all__ = [
+    "APP_FILES",
+    "OBSTACLE_PACKET_FORMAT",
+    "AppCommand",
+    "encode_obstacle_packet",
+    "export_app",
+    "app_config_header",
+    "build_app_host_library",
+]
+
+OBSTACLE_PACKET_FORMAT = "<BB3f3f"
+"""The app channel's packet from the host (:mod:`struct` format, 26 bytes): command,
+sequence, obstacle position (world, m), obstacle velocity (world, m/s); ``cfo_app.c``
+decodes the same offsets (a test sends packets made here)."""
+
+
+class AppCommand(IntEnum):
+    """The packet's command byte (``CFO_CMD_*`` in ``cfo_app.c``)."""
+
+    OBSTACLE = 0
+    LAND = 1
+
+
+def encode_obstacle_packet(
+    sequence: int,
+    obstacle_pos_m: Sequence[float],
+    obstacle_vel_mps: Sequence[float],
+    command: AppCommand = AppCommand.OBSTACLE,
+) -> bytes:
+    """One app-channel packet for the on-board app.
+
+    :param sequence: 0..255, incremented per packet (a repeated one is not fresh).
+    """
+    pos, vel = [float(v) for v in obstacle_pos_m], [float(v) for v in obstacle_vel_mps]
+    if len(pos) != 3 or len(vel) != 3 or not 0 <= int(sequence) <= 255:
+        raise ValueError("need a sequence in 0..255 and 3 position and 3 velocity entries")
+    return struct.pack(OBSTACLE_PACKET_FORMAT, int(command), int(sequence), *pos, *vel)
+
 
 APP_FILES = ("Makefile", "Kbuild", "app-config", "src/Kbuild", "src/cfo_app.c")
 """The app's fixed files, package data of ``cf_overtake.onboard`` (folder ``app/``)."""
