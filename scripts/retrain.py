@@ -34,6 +34,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="smoothness term of the loss (see DistillConfig)",
     )
+    parser.add_argument(
+        "--proximity-weight",
+        type=float,
+        default=None,
+        help="extra loss weight of the labels near the other drone (see DistillConfig)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     try:
@@ -42,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     changes = {k: v for k, v in (("history_steps", args.history_steps), ("seed", args.seed),
                                  ("net_arch", args.net_arch),
-                                 ("action_change_weight", args.action_change_weight))
+                                 ("action_change_weight", args.action_change_weight),
+                                 ("proximity_weight", args.proximity_weight))
                if v is not None}  # fmt: skip
     try:
         result = retrain(args.run, args.out, epochs=args.epochs, progress=not args.quiet,
