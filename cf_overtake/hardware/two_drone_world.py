@@ -200,6 +200,8 @@ class TwoDroneWorld:
         """Closest the two centres came (m)."""
         self._listeners: dict[str, Callable[[float], None]] = {}
         self._next_downwash_s = 0.0
+        self._downwash_n = {role: 0.0 for role in ROLES}
+        self._pushes: dict[str, tuple[np.ndarray, float]] = {}
 
     def drone(self, role: str) -> SimDrone:
         """The drone ``role`` (``ego`` or ``obstacle``)."""
@@ -214,6 +216,13 @@ class TwoDroneWorld:
         with self.lock:
             self._listeners[role] = on_step
 
+    def push(self, role: str, force_n: tuple[float, float, float], duration_s: float) -> None:
+        """Push the drone ``role`` with a constant force (world, N) for ``duration_s``
+        (s) from now: a gust, a hand, what knocks a drone off its path."""
+        self.drone(role)
+        with self.lock:
+            self._pushes[role] = (np.asarray(force_n, dtype=float), self.t + duration_s)
+
     def advance_to(self, t_s: float) -> None:
         """Step both drones up to world time t_s (s)."""
         with self.lock:
@@ -227,6 +236,7 @@ class TwoDroneWorld:
             if self.t + 1e-9 >= self._next_downwash_s:
                 self._next_downwash_s = self.t + DOWNWASH_PERIOD_S
                 self._downwash(ego, obstacle)
+            self._external_forces()
             for drone in (ego, obstacle):
                 drone.apply_controls()
             mujoco.mj_step(self.model, self.data)
@@ -249,8 +259,17 @@ class TwoDroneWorld:
         if model is None:
             return
         p_ego, p_obstacle = ego.position_m(), obstacle.position_m()
-        for drone, own, other in ((ego, p_ego, p_obstacle), (obstacle, p_obstacle, p_ego)):
-            self.data.xfrc_applied[drone.body.body, 2] = -model.force_n(own, other)
+        self._downwash_n[EGO] = float(model.force_n(p_ego, p_obstacle))
+        self._downwash_n[OBSTACLE] = float(model.force_n(p_obstacle, p_ego))
+
+    def _external_forces(self) -> None:
+        """The downwash (held) plus any push, on each drone's centre."""
+        for role, drone in self.drones.items():
+            force = np.array([0.0, 0.0, -self._downwash_n[role]])
+            push = self._pushes.get(role)
+            if push is not None and self.t < push[1]:
+                force += push[0]
+            self.data.xfrc_applied[drone.body.body, :3] = force
 
     def _count_contacts(self, ego: SimDrone, obstacle: SimDrone) -> None:
         self.min_separation_m = min(self.min_separation_m, self.separation_m())

@@ -1,0 +1,152 @@
+"""A whole two-drone flight through cflib: the ego's CflibLink and the obstacle
+drone's, two virtual Crazyflies in one MuJoCo world (real time).
+
+The policy is fed the obstacle as measured: the obstacle drone is pushed off its path
+during the policy and what the policy saw follows the drone, not the plan. The
+obstacle's faults (its link lost, pushed far off its path) end the ego's policy and
+both drones land or stop.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from doubles import GoToPolicy
+
+from cf_overtake.envs.observation import split_observation
+from cf_overtake.envs.scenarios import make_scenario
+from cf_overtake.hardware.cflib_link import CflibLink
+from cf_overtake.hardware.drone_config import DroneConfig
+from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
+from cf_overtake.hardware.link import ArmingRefusedError
+from cf_overtake.hardware.obstacle_drone import ObstacleConfig, ObstacleDrone, ObstacleError
+from cf_overtake.hardware.sim_link import FaultPlan
+from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
+from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE, TwoDroneWorldConfig
+from cf_overtake.hardware.virtual_cf.driver import (
+    VirtualCrazyflieConfig,
+    install,
+    register_two_drones,
+    running_world,
+)
+
+SCENARIO = make_scenario("seed")
+FAST = FlightConfig(settle_s=0.5, policy_timeout_s=8.0, arm_wait_s=0.5)
+OBSTACLE_FAST = ObstacleConfig(takeoff_s=1.5, steady_s=0.5)
+PUSH_N = (0.012, -0.012, 0.0)
+"""Away from the ego's straight path (the start -> target line is along (1, 1, 0.5))."""
+
+
+_URIS: list[str] = []
+
+
+def _last_ego_uri() -> str:
+    return _URIS[-1]
+
+
+class PushingPolicy(GoToPolicy):
+    """:class:`GoToPolicy` that pushes the obstacle drone at its first call and records
+    the obstacle it is shown."""
+
+    def __init__(self, uri: str, push_s: float) -> None:
+        super().__init__()
+        self.uri, self.push_s = uri, push_s
+        self.seen: list[np.ndarray] = []
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if not self.seen and self.push_s > 0:
+            running_world(self.uri).push(OBSTACLE, PUSH_N, self.push_s)
+        self.seen.append(split_observation(obs)["obstacle_pos"].astype(float))
+        return super().act(obs)
+
+
+def _fly(
+    tmp_path: Path,
+    policy_for,
+    obstacle_faults: FaultPlan | None = None,
+    world: TwoDroneWorldConfig | None = None,
+):
+    install()
+    obstacle = VirtualCrazyflieConfig(SCENARIO, faults=obstacle_faults or FaultPlan())
+    ego_uri, obstacle_uri = register_two_drones(
+        world or TwoDroneWorldConfig(SCENARIO), obstacle=obstacle
+    )
+    links = [
+        CflibLink(
+            uri,
+            probe=False,
+            cache_dir=tmp_path / "toc",
+            truth=lambda uri=uri, role=role: running_world(uri).drone(role).true_state(),
+        )
+        for uri, role in ((ego_uri, EGO), (obstacle_uri, OBSTACLE))
+    ]
+    _URIS.append(ego_uri)
+    policy = policy_for(ego_uri)
+    with links[0], links[1]:
+        drone = ObstacleDrone(
+            links[1], SCENARIO, FAST, SafetySupervisor(SupervisorConfig()), OBSTACLE_FAST
+        )
+        result = fly(links[0], policy, SCENARIO, FAST, obstacle=drone)
+    return result, policy, running_world(ego_uri)
+
+
+@pytest.mark.slow
+def test_pushed_obstacle_drone_is_what_the_policy_sees_and_both_land(tmp_path: Path) -> None:
+    result, policy, world = _fly(tmp_path, lambda uri: PushingPolicy(uri, push_s=1.5))
+    assert result.outcome == Outcome.LANDED and result.reached_target, result.reason
+    assert result.obstacle_outcome == "landed"
+    c = result.log.arrays()
+    policy_rows = np.flatnonzero(c["phase"] == "policy")
+    seen = np.stack([c[f"obstacle_{a}"] for a in "xyz"], axis=1)[policy_rows]
+    true = np.stack([c[f"obstacle_true_{a}"] for a in "xyz"], axis=1)[policy_rows]
+    planned = np.stack([c[f"obstacle_planned_{a}"] for a in "xyz"], axis=1)[policy_rows]
+    off_plan = np.linalg.norm(true - planned, axis=1)
+    assert off_plan.max() > 0.08  # pushed off its (static) path ...
+    assert np.abs(seen - true).max() < 0.03  # ... and the log's "seen" is the drone
+    # What the policy itself was given follows the drone, not the plan:
+    shown = np.array(policy.seen)
+    k = int(np.argmax(off_plan))
+    nearest = np.argmin(np.linalg.norm(shown - seen[k], axis=1))
+    assert np.linalg.norm(shown[nearest] - planned[k]) > 0.06
+    assert np.linalg.norm(shown[nearest] - true[k]) < 0.03
+    assert result.min_true_separation_m >= 0.138  # the keep-out, from the two true states
+    assert world.contact_steps == 0
+    for role in (EGO, OBSTACLE):
+        drone = world.drone(role)
+        assert drone.true_state()[2] < 0.02 and not drone.motors_running
+
+
+@pytest.mark.slow
+def test_obstacle_link_lost_ends_the_policy_and_its_watchdog_stops_it(tmp_path: Path) -> None:
+    # The obstacle's link drops (world time) while the ego's policy flies.
+    result, _, world = _fly(
+        tmp_path, lambda uri: PushingPolicy(uri, push_s=0.0), FaultPlan(link_drop_at_s=9.0)
+    )
+    assert result.outcome == Outcome.LANDED, result.reason
+    # Seen first as its estimate going stale (0.3 s) or as cflib's link lost:
+    assert (
+        result.reason.startswith("obstacle drone:")
+        and "ms" in result.reason
+        or ("connection lost" in result.reason)
+    )
+    assert result.obstacle_outcome == "stopped"
+    world.advance_to(world.t)  # nothing reaches the obstacle any more: its watchdog did
+    obstacle = world.drone(OBSTACLE)
+    assert obstacle.fw.shutdown and not obstacle.motors_running
+
+
+def test_a_locked_obstacle_drone_refuses_the_flight_before_anything_arms(tmp_path: Path) -> None:
+    world = TwoDroneWorldConfig(SCENARIO, obstacle=DroneConfig(supervisor_locked=True))
+    with pytest.raises(ArmingRefusedError, match="obstacle drone: refusing to fly.*locked"):
+        _fly(tmp_path, lambda uri: PushingPolicy(uri, push_s=0.0), world=world)
+    live = running_world(_last_ego_uri())
+    for role in (EGO, OBSTACLE):
+        assert not live.drone(role).fw.armed
+
+
+def test_an_obstacle_drone_elsewhere_is_refused_as_another_world_frame(tmp_path: Path) -> None:
+    world = TwoDroneWorldConfig(SCENARIO, obstacle=DroneConfig(start_offset_m=(0.8, 0.0)))
+    with pytest.raises(ObstacleError, match="same world frame"):
+        _fly(tmp_path, lambda uri: PushingPolicy(uri, push_s=0.0), world=world)
