@@ -127,3 +127,62 @@ def arm_report(model: OnboardModel, src_dir: str | Path, build_dir: str | Path) 
             "time": inference_ms <= TARGETS["inference_ms"],
         },
     }
+
+
+APP_UNITS = ("cfo_app", "cfo_policy", "cfo_model")
+"""The app's translation units (``OUT/app/src``)."""
+
+
+def firmware_cflags(firmware_build: str | Path) -> list[str]:
+    """The compiler command of a firmware object in a configured firmware build folder
+    (``KBUILD_OUTPUT`` of ``make -C OUT/app``), without its source, output and
+    dependency-file arguments: the firmware's own flags, include paths and defines.
+
+    :raises OnboardBuildError: no compiled firmware object there yet.
+    """
+    build = Path(firmware_build)
+    commands = sorted((build / "src" / "drivers" / "src").glob(".*.o.cmd"))
+    if not commands:
+        raise OnboardBuildError(
+            f"no compiled firmware object under {build}/src/drivers/src: run "
+            "`make -C OUT/app CRAZYFLIE_BASE=...` until the drivers are built"
+        )
+    line = commands[0].read_text().splitlines()[0].split(":=", 1)[1].split()
+    source_dir = next(a[2:] for a in line if a.startswith("-I") and a.endswith("drivers/src"))
+    drop = {f"-I{source_dir}", "-Isrc/drivers/src"}
+    flags, skip = [], False
+    for arg in line:
+        if skip:
+            skip = False
+        elif arg == "-o":
+            skip = True
+        elif not (arg in drop or arg.startswith("-Wp,-MD") or arg.endswith(".c")):
+            flags.append(arg)
+    return flags
+
+
+def app_object_sizes(
+    app_dir: str | Path, firmware_build: str | Path, out_dir: str | Path
+) -> dict[str, Any]:
+    """Compile the app's units with the firmware's own flags and headers (and
+    ``-Werror -Wextra``) and return their ``arm-none-eabi-size`` (bytes).
+
+    :raises OnboardBuildError: the toolchain is missing, or a unit does not compile.
+    """
+    size = _tool("arm-none-eabi-size")
+    src, out = Path(app_dir) / "src", Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    flags = firmware_cflags(firmware_build)
+    objects = {}
+    for unit in APP_UNITS:
+        obj = out / f"{unit}.o"
+        _run([*flags, "-Werror", "-Wextra", "-Wno-unused-parameter", f"-I{src}",
+              "-c", str(src / f"{unit}.c"), "-o", str(obj)])  # fmt: skip
+        text, data, bss = (
+            int(v) for v in _run([size, "-B", "-d", str(obj)]).splitlines()[1].split()[:3]
+        )
+        objects[unit] = {"text": text, "data": data, "bss": bss}
+    flash = sum(o["text"] + o["data"] for o in objects.values())
+    ram = sum(o["data"] + o["bss"] for o in objects.values())
+    flags_note = "the firmware's (from its build folder's .o.cmd) + -Werror -Wextra"
+    return {"objects": objects, "flash_bytes": flash, "static_ram_bytes": ram, "flags": flags_note}

@@ -48,6 +48,12 @@ class ExportConfig:
         metadata={"help": "also write the Crazyflie firmware app (OUT/app: an out-of-tree app "
                   "with the policy; build it in a firmware checkout, docs/onboard.md)"},
     )  # fmt: skip
+    firmware_build: str | None = field(
+        default=None,
+        metadata={"help": "with --app: a configured firmware build folder (OUT/app/build "
+                  "after `make -C OUT/app CRAZYFLIE_BASE=...` has compiled its drivers): "
+                  "compile the app with the firmware's flags and headers, report its size"},
+    )  # fmt: skip
     json: str | None = field(
         default=None,
         metadata={"help": f"the figures' JSON (default: OUT/{FIGURES_FILE} when measured)"},
@@ -58,6 +64,8 @@ class ExportConfig:
         n = self.check_observations
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise ValueError(f"check_observations must be an integer >= 0, got {n!r}")
+        if self.firmware_build and not self.app:
+            raise ValueError("--firmware-build compiles the app: give --app too")
 
 
 def build_parser(description: str | None = None) -> argparse.ArgumentParser:
@@ -118,6 +126,12 @@ def run_export(config: ExportConfig) -> dict[str, Any]:
         env = read_description(config.student).env_options
         control_dt_s = float(env.get("control_dt_s", _env_control_dt_s()))
         figures["app"] = [str(f) for f in export_app(model, out / "app", control_dt_s)]
+    if config.firmware_build:
+        from cf_overtake.onboard.arm import app_object_sizes
+
+        figures["app_firmware_objects"] = app_object_sizes(
+            out / "app", config.firmware_build, out / "app_objects"
+        )
     measured = False
     if config.check_observations:
         from cf_overtake.onboard.compare import compare_host
@@ -136,6 +150,7 @@ def run_export(config: ExportConfig) -> dict[str, Any]:
                       seconds=time.perf_counter() - t0)  # fmt: skip
         figures["host_check"] = result
         measured = True
+    measured = measured or bool(config.firmware_build)
     if config.arm:
         from cf_overtake.onboard.arm import arm_report
 
