@@ -174,9 +174,16 @@ def app_object_sizes(
     out.mkdir(parents=True, exist_ok=True)
     flags = firmware_cflags(firmware_build)
     objects = {}
+    from cf_overtake.onboard.app import POLICY_FIRMWARE_CFLAGS
+
     for unit in APP_UNITS:
         obj = out / f"{unit}.o"
-        _run([*flags, "-Werror", "-Wextra", "-Wno-unused-parameter", f"-I{src}",
+        own = (
+            [f for f in flags if f != "-Os"] + list(POLICY_FIRMWARE_CFLAGS)
+            if unit == "cfo_policy"
+            else flags
+        )
+        _run([*own, "-Werror", "-Wextra", "-Wno-unused-parameter", f"-I{src}",
               "-c", str(src / f"{unit}.c"), "-o", str(obj)])  # fmt: skip
         text, data, bss = (
             int(v) for v in _run([size, "-B", "-d", str(obj)]).splitlines()[1].split()[:3]
