@@ -76,6 +76,19 @@ def _make_link(args: FlyArgs, scenario: Any) -> tuple[Any, Any]:
     return make_links(args, scenario)
 
 
+def _link_figures(link: Any, opened_s: float) -> dict[str, float]:
+    """One link's state rate (Hz, over the time it was open), latency (ms, cflib's
+    p95 ping) and packet loss (-)."""
+    stats = link.stats()
+    open_s = max(time.monotonic() - opened_s, 1e-9)
+    return {
+        "state_rate_hz": stats.estimates_received / open_s,
+        "latency_ms": stats.latency_ms,
+        "packet_loss": stats.packet_loss,
+        "retries": stats.retries,
+    }
+
+
 def _obstacle_drone(
     link: Any, scenario: Any, config: FlightConfig, log: FlightLog
 ) -> ObstacleDrone | None:
@@ -147,15 +160,20 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     log = FlightLog()
     start = time.monotonic()
     saved: dict[str, str] = {}
+    radio: dict[str, dict[str, float]] = {}
     try:
         with contextlib.ExitStack() as links:
             links.enter_context(link)
             if obstacle_link is not None:
                 links.enter_context(obstacle_link)
+            opened_s = time.monotonic()
             policy = _load_policy(args, config)
             config = replace(config, control=policy_control(policy, args.control))
             obstacle = _obstacle_drone(obstacle_link, scenario, config, log)
             result = fly(link, policy, scenario, config, live=live, log=log, obstacle=obstacle)
+            radio["ego"] = _link_figures(link, opened_s)
+            if obstacle_link is not None:
+                radio["obstacle"] = _link_figures(obstacle_link, opened_s)
             if isinstance(link, SimLink):  # --sim --fast: let the drone settle
                 try:
                     link.run_for(1.0)
@@ -179,6 +197,7 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
         "seed": args.seed,
         "wall_time_s": time.monotonic() - start,
         **result.summary(),
+        "links": radio,
     }
     if args.out_dir is not None:
         out = Path(args.out_dir)
@@ -211,6 +230,8 @@ def run_campaign(args: FlyArgs) -> dict[str, Any]:
     start = time.monotonic()
     policy = _load_policy(args, config)
     config = replace(config, control=policy_control(policy, args.control))
+    if args.sim_obstacle_drone:
+        return _two_drone_campaign(args, scenario, policy, replace(config, threaded_policy=True))
     results = run_fault_campaign(
         policy,
         scenario,
@@ -221,6 +242,34 @@ def run_campaign(args: FlyArgs) -> dict[str, Any]:
     )
     table = summary_table(results)
     print(table, file=sys.stderr if args.json_path == "-" else sys.stdout)
+    summary = {
+        "policy": args.policy,
+        "control": config.control,
+        "scenario": scenario.name,
+        "faults": list(args.faults),
+        "seeds": list(args.campaign_seeds),
+        "cases": [r.as_dict() for r in results],
+        "safe": sum(r.safe for r in results),
+        "total": len(results),
+        "wall_time_s": time.monotonic() - start,
+    }
+    _write_json(summary, args.json_path)
+    return summary
+
+
+def _two_drone_campaign(
+    args: FlyArgs, scenario: Any, policy: Any, config: FlightConfig
+) -> dict[str, Any]:
+    """The two-drone cases, each a real-time flight through cflib (two virtual drones)."""
+    from cf_overtake.hardware.two_drone_faults import run_two_drone_case, two_drone_table
+
+    start = time.monotonic()
+    results = [
+        run_two_drone_case(policy, scenario, fault, seed, config, args.param_timeout_s)
+        for fault in args.faults
+        for seed in args.campaign_seeds
+    ]
+    print(two_drone_table(results), file=sys.stderr if args.json_path == "-" else sys.stdout)
     summary = {
         "policy": args.policy,
         "control": config.control,

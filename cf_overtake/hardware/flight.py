@@ -175,7 +175,7 @@ class _Flight:
         self.phase = phase
         self.phase_t0 = t_rel
         if phase == Phase.LAND and self.last_state is not None:
-            self.land_origin = self.last_state[:3].copy()
+            self.land_origin = self.obstacle_source.landing_spot(self.last_state[:3])
         if phase in (Phase.LAND, Phase.BLIND_LAND) and self.last_state is not None:
             self.obstacle_source.on_ego_landing(self.link.now(), self.last_state[:3])
         if phase == Phase.BLIND_LAND:
@@ -214,7 +214,8 @@ class _Flight:
         finally:
             self.send_stop()  # on every exit path once armed: stop, then notify
             try:
-                self.obstacle_source.finish(str(self.result.outcome))
+                last = None if self.last_state is None else self.last_state[:3]
+                self.obstacle_source.finish(str(self.result.outcome), last)
             finally:
                 self.finish()
         return self.result

@@ -76,17 +76,22 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 
 
 def parse_faults(text: str) -> tuple[str, ...]:
-    """``"all"`` or a comma-separated list of fault names."""
+    """``"all"`` (the one-drone faults), ``"two_drone"`` (the obstacle drone's, with
+    --sim-obstacle-drone) or a comma-separated list of fault names."""
     from cf_overtake.hardware.faults import FAULT_NAMES
+    from cf_overtake.hardware.two_drone_faults import TWO_DRONE_FAULT_NAMES
 
-    names = (
-        FAULT_NAMES
-        if text.strip() == "all"
-        else tuple(part.strip() for part in text.split(",") if part.strip())
-    )
-    unknown = [n for n in names if n not in FAULT_NAMES]
+    match text.strip():
+        case "all":
+            names = FAULT_NAMES
+        case "two_drone":
+            names = TWO_DRONE_FAULT_NAMES
+        case _:
+            names = tuple(part.strip() for part in text.split(",") if part.strip())
+    known = (*FAULT_NAMES, *TWO_DRONE_FAULT_NAMES)
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise ValueError(f"unknown fault(s) {unknown}; choose from {list(FAULT_NAMES)} or all")
+        raise ValueError(f"unknown fault(s) {unknown}; choose from {list(known)}, all or two_drone")
     return names
 
 
@@ -160,7 +165,8 @@ class FlyArgs:
     :param freeze_estimator_at_s: freeze the simulated estimator from this time (s),
         single flight.
     :param faults: fault campaign: all, or names (e.g. link_drop,packet_loss; see
-        cf_overtake.hardware.faults).
+        cf_overtake.hardware.faults); with --sim-obstacle-drone: two_drone, or names of
+        cf_overtake.hardware.two_drone_faults (real time, ~25 s a case).
     :param seeds: seeds of the fault campaign, e.g. 0-4 or 1,5,9; none = 0-4 (needs
         --faults).
     :param param_timeout_s: longest wait for the parameter download and each
@@ -288,6 +294,21 @@ def check_no_flight_log(out_dir: str | None, json_path: str | None) -> None:
         raise ValueError(f"--json {json_path} is a file the flight writes into --out {out_dir}")
 
 
+def _check_fault_kinds(args: FlyArgs) -> None:
+    """The two-drone faults need the obstacle drone; the others fly one drone."""
+    from cf_overtake.hardware.two_drone_faults import TWO_DRONE_FAULT_NAMES
+
+    two = [f for f in args.faults if f in TWO_DRONE_FAULT_NAMES]
+    one = [f for f in args.faults if f not in TWO_DRONE_FAULT_NAMES]
+    if two and not args.sim_obstacle_drone:
+        raise ValueError(f"the faults {two} are the obstacle drone's: add --sim-obstacle-drone")
+    if one and args.sim_obstacle_drone:
+        raise ValueError(
+            f"the faults {one} are one-drone faults (--sim --fast); with "
+            "--sim-obstacle-drone use --faults two_drone"
+        )
+
+
 def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
@@ -315,12 +336,12 @@ def check_args(args: FlyArgs) -> None:
                 f"--obstacle-uri {args.obstacle_uri} is the ego's URI too: give each "
                 "Crazyflie its own address (e.g. ...E7E7E7E7E7 and ...E7E7E7E7E8)"
             )
-    if args.sim_obstacle_drone and (args.fast or args.faults):
+    if args.sim_obstacle_drone and args.fast:
         raise ValueError(
             "--sim-obstacle-drone flies two virtual Crazyflies behind cflib, in real "
-            "time: drop --fast (and --faults: the two-drone faults are "
-            "cf_overtake.hardware.two_drone_faults)"
+            "time: drop --fast"
         )
+    _check_fault_kinds(args)
     if args.uri is not None:
         check_uri(args.uri, "--uri")
     elif not args.sim and os.environ.get("CFLIB_URI"):

@@ -23,7 +23,7 @@ from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.hardware.fly_args import SIM_DRONE_FIELDS, FlyArgs
 from cf_overtake.hardware.link import Link
 
-__all__ = ["make_link", "make_links", "sim_config"]
+__all__ = ["make_link", "make_links", "sim_config", "virtual_pair"]
 
 
 def _faults(args: FlyArgs) -> Any:
@@ -98,19 +98,10 @@ def _virtual_crazyflie(args: FlyArgs, scenario: Scenario) -> Link:
 def _virtual_pair(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link]:
     """``--sim --sim-obstacle-drone``: two virtual Crazyflies in one world, each behind
     cflib on its own link (the ego's radio settings and faults on the ego's link)."""
-    from cf_overtake.hardware.cflib_link import CflibLink
-    from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE, TwoDroneWorldConfig
-    from cf_overtake.hardware.virtual_cf.driver import (
-        VirtualCrazyflieConfig,
-        VirtualRadio,
-        install,
-        register_two_drones,
-        running_world,
-    )
+    from cf_overtake.hardware.two_drone_world import TwoDroneWorldConfig
+    from cf_overtake.hardware.virtual_cf.driver import VirtualCrazyflieConfig, VirtualRadio
     from cf_overtake.hardware.virtual_cf.firmware import FirmwareOptions
 
-    install()
-    world = TwoDroneWorldConfig(scenario, ego=_drone_config(args), seed=args.seed)
     radio = VirtualRadio(
         uplink_latency_s=args.uplink_ms / 1e3,
         downlink_latency_s=args.downlink_ms / 1e3,
@@ -124,6 +115,22 @@ def _virtual_pair(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link]:
         seed=args.seed,
     )
     obstacle = VirtualCrazyflieConfig(scenario, radio=radio, seed=args.seed + 1)
+    world = TwoDroneWorldConfig(scenario, ego=_drone_config(args), seed=args.seed)
+    ego_link, obstacle_link, _ = virtual_pair(world, ego, obstacle, args.param_timeout_s)
+    return ego_link, obstacle_link
+
+
+def virtual_pair(
+    world: Any, ego: Any, obstacle: Any, param_timeout_s: float
+) -> tuple[Any, Any, str]:
+    """Two ``CflibLink`` to two virtual Crazyflies of one world (settings
+    ``TwoDroneWorldConfig``, each link's ``VirtualCrazyflieConfig``), each logging its
+    drone's true state: (ego link, obstacle link, the ego's URI)."""
+    from cf_overtake.hardware.cflib_link import CflibLink
+    from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE
+    from cf_overtake.hardware.virtual_cf.driver import install, register_two_drones, running_world
+
+    install()
     uris = register_two_drones(world, ego, obstacle)
 
     def truth(uri: str, role: str) -> Any:
@@ -134,10 +141,10 @@ def _virtual_pair(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link]:
         return read
 
     ego_link, obstacle_link = (
-        CflibLink(uri, probe=False, param_timeout_s=args.param_timeout_s, truth=truth(uri, role))
+        CflibLink(uri, probe=False, param_timeout_s=param_timeout_s, truth=truth(uri, role))
         for uri, role in zip(uris, (EGO, OBSTACLE), strict=True)
     )
-    return ego_link, obstacle_link
+    return ego_link, obstacle_link, uris[0]
 
 
 def make_links(args: FlyArgs, scenario: Scenario) -> tuple[Link, Link | None]:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import NamedTuple
@@ -132,8 +133,14 @@ class ObstacleSource:
     def on_ego_landing(self, now_s: float, ego_position_m: np.ndarray) -> None:
         """The ego begins to land (any reason): land, or hold if close."""
 
-    def finish(self, ego_outcome: str) -> None:
-        """The ego's flight loop has ended: land it (if it flies) and stop it."""
+    def landing_spot(self, ego_position_m: np.ndarray) -> np.ndarray:
+        """Where the ego should land from (m): its own position, moved sideways out of
+        the other drone's column if it is (nearly) above or below it."""
+        return np.asarray(ego_position_m, dtype=float)
+
+    def finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
+        """The ego's flight loop has ended (``ego_outcome``, last known at
+        ``ego_position_m``): land it (if it flies) and stop it."""
 
 
 class PlannedObstacle(ObstacleSource):
@@ -181,6 +188,10 @@ class ObstacleConfig:
         policy (s); younger, the policy sees the last one (its age is in the log). 0.3 s:
         at the scenarios' 0.12 m/s at most 3.6 cm of motion unseen; two real-time
         virtual links on a loaded 2-core machine had gaps of 125 ms.
+    :param clear_column_m: the ego lands at least this far (horizontally) from the
+        obstacle drone's column (m): two extents (0.137 m) plus the downwash's width
+        (its half-force radius 0.086 m) plus margin; a drone falling (its link lost,
+        its watchdog's stop) or landing must not meet the other below it.
     :param close_m: nearer to the ego than this when the ego lands: the obstacle holds
         until the ego is down (m).
     :param landing_speed_mps: the obstacle's landing speed (m/s).
@@ -202,6 +213,7 @@ class ObstacleConfig:
     ready_timeout_s: float = 20.0
     max_tracking_error_m: float = 0.3
     stale_abort_s: float = 0.3
+    clear_column_m: float = 0.35
     close_m: float = 0.6
     landing_speed_mps: float = 0.3
     landed_height_m: float = 0.03
@@ -220,6 +232,8 @@ class ObstacleDrone(ObstacleSource):
     :param config: how it flies its part.
     :param supervisor: its safety supervisor (stale estimate, fence, battery).
     :param log: its pre-flight facts go into this log's metadata as ``obstacle_*``.
+    :param on_path_start: called with the link time (s) when its path starts (the
+        ego's hand-over): a fault campaign strikes from there.
     """
 
     def __init__(
@@ -230,6 +244,7 @@ class ObstacleDrone(ObstacleSource):
         supervisor: SafetySupervisor,
         config: ObstacleConfig | None = None,
         log: FlightLog | None = None,
+        on_path_start: Callable[[float], None] | None = None,
     ) -> None:
         if not isinstance(link, HighLevelCommander):
             raise TypeError(
@@ -251,6 +266,7 @@ class ObstacleDrone(ObstacleSource):
         self.steady_since_s = math.nan
         self._stop_feeding = threading.Event()
         self._feeder: threading.Thread | None = None
+        self.on_path_start = on_path_start
         self.start = np.asarray(scenario.obstacle_start_m, dtype=float)
         self.end = np.asarray(scenario.obstacle_end_m, dtype=float)
 
@@ -383,6 +399,22 @@ class ObstacleDrone(ObstacleSource):
             self.commander.go_to(self.end, duration, linear=True)
         if self.phase == ObstaclePhase.HOLD:
             self._enter(ObstaclePhase.PATH, now_s)
+        if self.on_path_start is not None:
+            self.on_path_start(now_s)
+
+    def landing_spot(self, ego_position_m: np.ndarray) -> np.ndarray:
+        ego = np.array(ego_position_m, dtype=float)
+        measured = self.measured()
+        if measured is None or self.phase not in (*_AIRBORNE, ObstaclePhase.LANDING):
+            return ego
+        apart = ego[:2] - measured[0][:2]
+        distance = float(np.linalg.norm(apart))
+        clear = self.config.clear_column_m
+        if distance >= clear:
+            return ego
+        away = apart / distance if distance > 1e-6 else np.array([1.0, 0.0])
+        ego[:2] = measured[0][:2] + clear * away  # straight away from its column
+        return ego
 
     def on_ego_landing(self, now_s: float, ego_position_m: np.ndarray) -> None:
         if self.phase not in _AIRBORNE or self.phase == ObstaclePhase.HOLD_FOR_EGO:
@@ -396,9 +428,9 @@ class ObstacleDrone(ObstacleSource):
         else:
             self._land(now_s)
 
-    def finish(self, ego_outcome: str) -> None:
+    def finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
         try:
-            self._finish(ego_outcome)
+            self._finish(ego_outcome, ego_position_m)
         except KeyboardInterrupt:
             self._stop_motors()
             raise
@@ -409,10 +441,12 @@ class ObstacleDrone(ObstacleSource):
                     self.outcome = self.outcome or "stopped"
                     self.reason = self.reason or "not landed in time: motors stopped"
 
-    def _finish(self, ego_outcome: str) -> None:
+    def _finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
         if self.phase not in _AIRBORNE and self.phase != ObstaclePhase.LANDING:
             return
         now = self.link.now()
+        if ego_outcome == "link_lost" and self.phase in _AIRBORNE and ego_position_m is not None:
+            self.on_ego_landing(now, ego_position_m)  # hold if close, else land now
         if self.phase == ObstaclePhase.HOLD_FOR_EGO and ego_outcome == "link_lost":
             # The ego may still fly on its firmware's watchdog (level, then off at 2 s).
             self._wait(now + DEFAULT_FIRMWARE.watchdog_lock_s + 0.5)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -175,11 +176,14 @@ class SimFirmware:
         self.priority = PRIORITY_CRTP
         self.high_level.stop()
 
-    def active_command(self, t_s: float, state: np.ndarray | None = None) -> AttitudeCommand:
+    def active_command(
+        self, t_s: float, state: np.ndarray | Callable[[], np.ndarray] | None = None
+    ) -> AttitudeCommand:
         """What the controller flies now, after the commander's watchdog.
 
-        :param state: the state estimate (13,), which the onboard position controller
-            flies the high-level commander's setpoint from (without it, nothing).
+        :param state: the state estimate (13,), or what gives it (called only when the
+            onboard position controller runs), which the position controller flies the
+            high-level commander's setpoint from (without it, nothing).
         """
         fed = self.watchdog_fed_s
         if fed is not None and t_s > fed + EMERGENCY_STOP_WATCHDOG_S:
@@ -196,10 +200,14 @@ class SimFirmware:
             return self._high_level_setpoint(t_s, state)
         return self.command
 
-    def _high_level_setpoint(self, t_s: float, state: np.ndarray) -> AttitudeCommand:
+    def _high_level_setpoint(
+        self, t_s: float, state: np.ndarray | Callable[[], np.ndarray]
+    ) -> AttitudeCommand:
         """The position controller on the planner's goal, at its own rate (held between)."""
         if t_s + 1e-9 < self._next_position_control_s:
             return self._high_level_command
+        if callable(state):
+            state = state()
         self._next_position_control_s = t_s + POSITION_CONTROL_PERIOD_S
         goal = self.high_level.goal(t_s)
         if goal is None:  # stopped: the motors off
@@ -419,10 +427,10 @@ class SimDrone:
         if self.unstable:
             self._data.ctrl[self._actuators] = 0.0
             return
-        state = self.true_state()
-        velocity_world = self._data.qvel[self._v][0:3]
-        self.fw.high_level.tell_state(state[:3], velocity_world)  # the planner's task runs always
-        command = self.fw.active_command(self.t, state)
+        qpos, qvel = self._data.qpos[self._q], self._data.qvel[self._v]
+        if self.fw.high_level.stopped:  # the planner's task follows the estimate then
+            self.fw.high_level.tell_state(qpos[0:3], qvel[0:3])
+        command = self.fw.active_command(self.t, self.true_state)
         q, w = self._data.qpos[self._q][3:7], self._data.qvel[self._v][3:6]
         rpm = self._controller.rotor_speeds(command, q, w)
         self._rpm = np.asarray(rpm, dtype=float)

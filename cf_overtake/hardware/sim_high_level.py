@@ -121,7 +121,7 @@ class HighLevelCommander:
         """The state estimate (world, m and m/s): the last setpoint follows it while
         the planner is stopped or disabled."""
         if self.state in (PlannerState.IDLE, PlannerState.DISABLED):
-            self._last_position = np.array(position_m, dtype=float)
+            self._last_position = np.array(position_m, dtype=float)  # copies
             self._last_velocity = np.array(velocity_mps, dtype=float)
 
     def takeoff(self, t_s: float, height_m: float, duration_s: float) -> int:

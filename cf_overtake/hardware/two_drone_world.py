@@ -202,6 +202,7 @@ class TwoDroneWorld:
         self._next_downwash_s = 0.0
         self._downwash_n = {role: 0.0 for role in ROLES}
         self._pushes: dict[str, tuple[np.ndarray, float]] = {}
+        self._scheduled: list[tuple[float, Callable[[], None]]] = []
 
     def drone(self, role: str) -> SimDrone:
         """The drone ``role`` (``ego`` or ``obstacle``)."""
@@ -223,6 +224,12 @@ class TwoDroneWorld:
         with self.lock:
             self._pushes[role] = (np.asarray(force_n, dtype=float), self.t + duration_s)
 
+    def schedule(self, at_s: float, action: Callable[[], None]) -> None:
+        """Run ``action`` (under the world's lock) once world time reaches ``at_s`` (s): a
+        fault from inside the world (a push, a drone landing on its own)."""
+        with self.lock:
+            self._scheduled.append((at_s, action))
+
     def advance_to(self, t_s: float) -> None:
         """Step both drones up to world time t_s (s)."""
         with self.lock:
@@ -237,6 +244,9 @@ class TwoDroneWorld:
                 self._next_downwash_s = self.t + DOWNWASH_PERIOD_S
                 self._downwash(ego, obstacle)
             self._external_forces()
+            for item in [s for s in self._scheduled if s[0] <= self.t]:
+                self._scheduled.remove(item)
+                item[1]()
             for drone in (ego, obstacle):
                 drone.apply_controls()
             mujoco.mj_step(self.model, self.data)

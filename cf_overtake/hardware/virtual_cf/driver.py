@@ -57,6 +57,7 @@ __all__ = [
     "register_two_drones",
     "running_firmware",
     "running_world",
+    "drop_link",
     "WorldSlot",
 ]
 
@@ -140,6 +141,7 @@ class VirtualCrazyflieConfig:
 
 _registry: dict[str, VirtualCrazyflieConfig] = {}
 _running: dict[str, VirtualFirmware] = {}
+_drivers: dict[str, VirtualCrazyflieDriver] = {}
 _worlds: dict[str, TwoDroneWorld] = {}
 _world_t0: dict[str, float] = {}
 _names = itertools.count()
@@ -191,6 +193,16 @@ def _world(slot: WorldSlot) -> tuple[TwoDroneWorld, float]:
         return _worlds[slot.key], _world_t0[slot.key]
 
 
+def drop_link(uri: str) -> None:
+    """From now on every packet of ``uri``'s radio is lost, both ways (a link drop at a
+    moment chosen while flying, rather than at ``FaultPlan.link_drop_at_s``)."""
+    match = _URI.match(uri)
+    driver = None if match is None else _drivers.get(match.group(1))
+    if driver is None:
+        raise ValueError(f"no connected virtual Crazyflie {uri}")
+    driver.dropped = True
+
+
 def running_firmware(uri: str) -> VirtualFirmware | None:
     """The firmware behind ``uri`` since its last connection (to inspect the drone)."""
     match = _URI.match(uri)
@@ -228,6 +240,8 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._last_down_s = 0.0
         self._last_up_s = 0.0
         self._link_error_sent = False
+        self.dropped = False
+        """Every packet lost from now on (:func:`drop_link`)."""
 
     # ------------------------------------------------------------------ cflib API
     def connect(self, uri: str, radio_link_statistics_callback: Any, link_error_callback: Any):
@@ -257,6 +271,7 @@ class VirtualCrazyflieDriver(CRTPDriver):
             self.firmware = VirtualFirmware(world.drone(cfg.slot.role), options, world)
             world.listen(cfg.slot.role, self.firmware.on_step)
         _running[name] = self.firmware
+        _drivers[name] = self
         self._last_through_s = self.now()  # a drone joining a running world is not silent
         self._thread = threading.Thread(target=self._run, name=f"virtual-cf-{name}", daemon=True)
         self._thread.start()
@@ -308,7 +323,7 @@ class VirtualCrazyflieDriver(CRTPDriver):
         """When a packet sent at t arrives, or None if every attempt failed (call with
         the lock held)."""
         radio, faults = self.config.radio, self.config.faults
-        if faults.link_drop_at_s is not None and t >= faults.link_drop_at_s:
+        if self.dropped or (faults.link_drop_at_s is not None and t >= faults.link_drop_at_s):
             return None
         retries = 0
         while self._rng.random() < radio.attempt_loss:
