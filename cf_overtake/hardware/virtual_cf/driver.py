@@ -232,6 +232,8 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
+        """Notified when a packet is queued for the host (cflib's reader waits on it)."""
         self._uplink: list[tuple[float, int, Packet]] = []
         self._downlink: list[tuple[float, int, Packet]] = []
         self._order = itertools.count()
@@ -288,17 +290,21 @@ class VirtualCrazyflieDriver(CRTPDriver):
 
     def receive_packet(self, wait: float = 0) -> CRTPPacket | None:
         deadline = None if wait < 0 else time.monotonic() + wait
-        while True:
-            with self._lock:
-                if self._downlink and self._downlink[0][0] <= self.now():
+        with self._arrived:
+            while True:
+                now = self.now()
+                if self._downlink and self._downlink[0][0] <= now:
                     _, _, (port, channel, data) = heapq.heappop(self._downlink)
                     packet = CRTPPacket()
                     packet.set_header(port, channel)
                     packet.data = data
                     return packet
-            if deadline is not None and time.monotonic() >= deadline:
-                return None
-            time.sleep(0.0005)
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return None
+                # Sleep until the next packet is due, a new one is queued, or the wait ends.
+                due = self._downlink[0][0] - now if self._downlink else 0.05
+                self._arrived.wait(max(min(due, 0.05) if left is None else min(due, left), 0.0))
 
     def get_status(self) -> str:
         return "virtual Crazyflie (simulation)"
@@ -354,6 +360,7 @@ class VirtualCrazyflieDriver(CRTPDriver):
                 arrives = max(arrives, self._last_down_s)  # in order, as the radio delivers
                 self._last_down_s = arrives
                 heapq.heappush(self._downlink, (arrives, next(self._order), packet))
+                self._arrived.notify_all()
 
     def _run(self) -> None:
         next_quality = 0.0
