@@ -443,3 +443,34 @@ def test_the_json_summary_is_standard_json_written_atomically(
     if to == "file":
         renamed.assert_called_once()  # written next to it, then renamed into place
         assert [p.name for p in path.parent.iterdir()] == ["summary.json"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (FlyArgs(sim=True, obstacle_uri="radio://0/80/2M/E7E7E7E7E8"), "--sim-obstacle-drone"),
+        (
+            FlyArgs(uri="radio://0/80/2M/E7E7E7E7E7", obstacle_uri="radio://0/80/2M/E7E7E7E7E7"),
+            "its own address",
+        ),
+        (FlyArgs(obstacle_uri="radio://0/80/2M/NOTHEX"), "is not a Crazyflie URI"),
+        (FlyArgs(sim=True, fast=True, sim_obstacle_drone=True), "drop --fast"),
+        (FlyArgs(sim_obstacle_drone=True), "add --sim"),
+        (FlyArgs(sim=True, faults=("obstacle_drift",)), "add --sim-obstacle-drone"),
+        (FlyArgs(sim=True, sim_obstacle_drone=True, faults=("link_drop",)), "two_drone"),
+    ],
+)
+def test_two_drone_arguments_are_checked_before_any_link(
+    args: FlyArgs, message: str, capsys
+) -> None:
+    with patch.object(app, "_make_link", side_effect=AssertionError("opened a link")) as link:
+        assert app.main(args) == 2
+    link.assert_not_called()
+    assert message in capsys.readouterr().err
+
+
+def test_two_drone_fault_names_parse() -> None:
+    from cf_overtake.hardware.two_drone_faults import TWO_DRONE_FAULT_NAMES
+
+    assert parse_faults("two_drone") == TWO_DRONE_FAULT_NAMES
+    assert parse_faults("obstacle_drift") == ("obstacle_drift",)
