@@ -20,8 +20,13 @@ from cf_overtake.envs.scenarios import make_scenario
 from cf_overtake.hardware.cflib_link import CflibLink
 from cf_overtake.hardware.drone_config import DroneConfig
 from cf_overtake.hardware.flight import FlightConfig, Outcome, fly
-from cf_overtake.hardware.link import ArmingRefusedError
-from cf_overtake.hardware.obstacle_drone import ObstacleConfig, ObstacleDrone, ObstacleError
+from cf_overtake.hardware.link import ArmingRefusedError, Link, LinkStats, StateEstimate
+from cf_overtake.hardware.obstacle_drone import (
+    ObstacleConfig,
+    ObstacleDrone,
+    ObstacleError,
+    ObstaclePhase,
+)
 from cf_overtake.hardware.sim_link import FaultPlan
 from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
 from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE, TwoDroneWorldConfig
@@ -150,3 +155,81 @@ def test_an_obstacle_drone_elsewhere_is_refused_as_another_world_frame(tmp_path:
     world = TwoDroneWorldConfig(SCENARIO, obstacle=DroneConfig(start_offset_m=(0.8, 0.0)))
     with pytest.raises(ObstacleError, match="same world frame"):
         _fly(tmp_path, lambda uri: PushingPolicy(uri, push_s=0.0), world=world)
+
+
+class FakeObstacleLink(Link):
+    """An obstacle drone's link that records the high-level commands (no simulation)."""
+
+    def __init__(self, position: tuple[float, float, float]) -> None:
+        state = np.zeros(13)
+        state[:3], state[3] = position, 1.0
+        self.estimate = StateEstimate(state, 0.0, (1,))
+        self.sent: list[tuple] = []
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def now(self) -> float:
+        return 0.0
+
+    def sleep_until(self, t_s: float) -> None: ...
+    def latest_estimate(self) -> StateEstimate:
+        return self.estimate
+
+    def battery_voltage(self) -> float:
+        return 3.9
+
+    def supervisor_state(self) -> None:
+        return None
+
+    def arm(self) -> None: ...
+    def send_setpoint(self, setpoint) -> None: ...
+    def send_stop(self) -> None:
+        self.sent.append(("stop",))
+
+    @property
+    def link_lost(self) -> bool:
+        return False
+
+    def stats(self) -> LinkStats:
+        return LinkStats()
+
+    def takeoff(self, height_m: float, duration_s: float) -> None:
+        self.sent.append(("takeoff", height_m))
+
+    def go_to(self, position_m, duration_s: float, linear: bool) -> None:
+        self.sent.append(("go_to", tuple(position_m), linear))
+
+    def land(self, height_m: float, duration_s: float) -> None:
+        self.sent.append(("land", height_m))
+
+    def stop_high_level(self) -> None:
+        self.sent.append(("hl_stop",))
+
+    def feed_watchdog(self) -> None: ...
+
+
+def _flying_obstacle(
+    position: tuple[float, float, float],
+) -> tuple[ObstacleDrone, FakeObstacleLink]:
+    link = FakeObstacleLink(position)
+    drone = ObstacleDrone(link, SCENARIO, FAST, SafetySupervisor(SupervisorConfig()))
+    drone.phase = ObstaclePhase.PATH
+    return drone, link
+
+
+def test_a_close_obstacle_holds_until_the_ego_is_down_a_far_one_lands_at_once() -> None:
+    close, close_link = _flying_obstacle((0.5, 0.5, 0.5))
+    close.on_ego_landing(0.0, np.array([0.7, 0.5, 0.5]))  # 0.2 m: the ego first
+    assert close.phase == ObstaclePhase.HOLD_FOR_EGO
+    assert close_link.sent == [("go_to", (0.5, 0.5, 0.5), False)]  # hold where it is
+    far, far_link = _flying_obstacle((0.5, 0.5, 0.5))
+    far.on_ego_landing(0.0, np.array([1.5, 0.5, 0.5]))  # 1 m: both at once
+    assert far.phase == ObstaclePhase.LANDING and far_link.sent[0][0] == "land"
+
+
+def test_the_ego_lands_out_of_the_obstacle_drones_column() -> None:
+    drone, _ = _flying_obstacle((0.5, 0.5, 0.5))
+    spot = drone.landing_spot(np.array([0.6, 0.5, 0.8]))  # 0.1 m beside, above it
+    np.testing.assert_allclose(spot, [0.5 + drone.config.clear_column_m, 0.5, 0.8])
+    elsewhere = np.array([1.2, 0.5, 0.8])
+    np.testing.assert_allclose(drone.landing_spot(elsewhere), elsewhere)  # clear already
