@@ -9,6 +9,7 @@ both drones land or stop.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -233,3 +234,20 @@ def test_the_ego_lands_out_of_the_obstacle_drones_column() -> None:
     np.testing.assert_allclose(spot, [0.5 + drone.config.clear_column_m, 0.5, 0.8])
     elsewhere = np.array([1.2, 0.5, 0.8])
     np.testing.assert_allclose(drone.landing_spot(elsewhere), elsewhere)  # clear already
+
+
+def test_without_an_obstacle_drone_the_policy_sees_the_planned_path_as_before() -> None:
+    from cf_overtake.hardware.sim_link import SimLink, SimLinkConfig
+
+    scenario = make_scenario("overtake")
+    config = replace(FAST, threaded_policy=False)
+    with SimLink(scenario, SimLinkConfig(realtime=False)) as link:
+        result = fly(link, GoToPolicy(), scenario, config)
+    c = result.log.arrays()
+    policy = np.flatnonzero(c["phase"] == "policy")
+    t_policy = c["t_s"][policy] - c["t_s"][policy[0]]
+    planned = np.array([scenario.obstacle_state(t)[0] for t in t_policy])
+    seen = np.stack([c[f"obstacle_{a}"] for a in "xyz"], axis=1)[policy]
+    np.testing.assert_allclose(seen, planned, atol=1e-9)
+    assert not c["obstacle_measured"].any() and np.all(c["obstacle_tracking_error_m"] == 0.0)
+    assert result.obstacle_outcome == "" and np.isnan(result.min_true_separation_m)

@@ -496,6 +496,7 @@ class _Flight:
         cfg = self.config
         self.t0 = self.link.now()
         self.policy_t0 = 0.0
+        self.obstacle_source.start_path(self.t0)
         self.runner.reset()
         self.phase = Phase.POLICY
         n = int(round(cfg.dry_run_s / cfg.control_dt_s))

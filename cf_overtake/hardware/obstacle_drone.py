@@ -136,7 +136,7 @@ class ObstacleSource:
     def landing_spot(self, ego_position_m: np.ndarray) -> np.ndarray:
         """Where the ego should land from (m): its own position, moved sideways out of
         the other drone's column if it is (nearly) above or below it."""
-        return np.asarray(ego_position_m, dtype=float)
+        return np.array(ego_position_m, dtype=float)
 
     def finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
         """The ego's flight loop has ended (``ego_outcome``, last known at
