@@ -54,3 +54,10 @@ def test_shipped_student_fits_ram_but_not_flash(tmp_path: Path) -> None:
     report = _report(load_onboard_model(REPO / "agents" / "student_attitude.zip"), tmp_path)
     assert report["weights_bytes"] > TARGETS["flash_bytes"]
     assert not report["fits"]["flash"] and report["fits"]["ram"]
+
+
+def test_onboard_student_fits_flash_ram_and_time(tmp_path: Path) -> None:
+    """agents/onboard/student_attitude.zip (128 x 128) is the one sized for the budget."""
+    report = _report(load_onboard_model(REPO / "agents" / "onboard" / "student_attitude.zip"),
+                     tmp_path)  # fmt: skip
+    assert report["fits"] == {"flash": True, "ram": True, "time": True}
