@@ -1,8 +1,10 @@
 # cf-overtake on-board policy: a Crazyflie firmware out-of-tree app.
 #
-#   make CRAZYFLIE_BASE=/path/to/crazyflie-firmware      # with its submodules
+#   make -C OUT/app CRAZYFLIE_BASE=/path/to/crazyflie-firmware   # with its submodules
 #
 # src/ holds the app and the policy that scripts/export_onboard.py --app wrote.
 CRAZYFLIE_BASE ?= ../crazyflie-firmware
-OOT_CONFIG := $(PWD)/app-config
+# CURDIR, not PWD: right under `make -C OUT/app` too
+OOT := $(CURDIR)
+OOT_CONFIG := $(CURDIR)/app-config
 include $(CRAZYFLIE_BASE)/tools/make/oot.mk
