@@ -251,3 +251,16 @@ def test_without_an_obstacle_drone_the_policy_sees_the_planned_path_as_before() 
     np.testing.assert_allclose(seen, planned, atol=1e-9)
     assert not c["obstacle_measured"].any() and np.all(c["obstacle_tracking_error_m"] == 0.0)
     assert result.obstacle_outcome == "" and np.isnan(result.min_true_separation_m)
+
+
+def test_the_ego_lands_clear_of_where_a_moving_obstacle_may_come_down() -> None:
+    drone, link = _flying_obstacle((0.5, 0.5, 0.5))
+    state = link.estimate.state.copy()
+    state[7] = 0.2  # moving along +x at 0.2 m/s: 0.3 m in the 1.5 s ahead
+    link.estimate = StateEstimate(state, 0.0, (2,))
+    ego = np.array([0.75, 0.6, 0.8])  # clear of it now (0.27 m), not of its way
+    spot = drone.landing_spot(ego)
+    way_end = np.array([0.5 + 0.2 * drone.config.drift_horizon_s, 0.5])
+    nearest = np.array([min(max(spot[0], 0.5), way_end[0]), 0.5])
+    assert np.linalg.norm(spot[:2] - nearest) >= drone.config.clear_column_m - 1e-9
+    np.testing.assert_allclose(spot[:2], [0.75, 0.5 + drone.config.clear_column_m])

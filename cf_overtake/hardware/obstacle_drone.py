@@ -192,6 +192,9 @@ class ObstacleConfig:
         obstacle drone's column (m): two extents (0.137 m) plus the downwash's width
         (its half-force radius 0.086 m) plus margin; a drone falling (its link lost,
         its watchdog's stop) or landing must not meet the other below it.
+    :param drift_horizon_s: the ego's landing spot keeps ``clear_column_m`` from where
+        the obstacle may be this long ahead at its measured velocity (s): 1 s of its
+        watchdog after a lost link, plus its fall.
     :param close_m: nearer to the ego than this when the ego lands: the obstacle holds
         until the ego is down (m).
     :param landing_speed_mps: the obstacle's landing speed (m/s).
@@ -214,6 +217,7 @@ class ObstacleConfig:
     max_tracking_error_m: float = 0.3
     stale_abort_s: float = 0.3
     clear_column_m: float = 0.35
+    drift_horizon_s: float = 1.5
     close_m: float = 0.6
     landing_speed_mps: float = 0.3
     landed_height_m: float = 0.03
@@ -407,13 +411,19 @@ class ObstacleDrone(ObstacleSource):
         measured = self.measured()
         if measured is None or self.phase not in (*_AIRBORNE, ObstaclePhase.LANDING):
             return ego
-        apart = ego[:2] - measured[0][:2]
+        # Where it may be over the next seconds: on its way (a lost link leaves its plan
+        # running until its watchdog stops it, then it falls, still moving).
+        p, v = measured[0][:2], measured[1][:2]
+        way = v * self.config.drift_horizon_s
+        s = float(np.clip((ego[:2] - p) @ way / max(float(way @ way), 1e-12), 0.0, 1.0))
+        nearest = p + s * way
+        apart = ego[:2] - nearest
         distance = float(np.linalg.norm(apart))
         clear = self.config.clear_column_m
         if distance >= clear:
             return ego
         away = apart / distance if distance > 1e-6 else np.array([1.0, 0.0])
-        ego[:2] = measured[0][:2] + clear * away  # straight away from its column
+        ego[:2] = nearest + clear * away  # straight away from where it may come down
         return ego
 
     def on_ego_landing(self, now_s: float, ego_position_m: np.ndarray) -> None:
