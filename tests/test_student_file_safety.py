@@ -117,16 +117,21 @@ def _description(path: Path) -> dict[str, Any]:
 def test_shipped_students_load_safely_with_the_actions_of_ppo_load(name: str) -> None:
     from stable_baselines3 import PPO
 
+    from cf_overtake.policies.history import stack_history
+
     path = ROOT / "agents" / name
     network, description = read_student(path)
-    obs = _random_observations()
+    history = description.history_steps
+    # random observations as one recorded sequence: each row's past is the rows before
+    obs = stack_history(_random_observations(), history)
     expected, _ = PPO.load(path, device="cpu").predict(obs, deterministic=True)
     assert np.ptp(expected) > 0.5, "random observations should give varied actions"
     np.testing.assert_allclose(network.batch(obs), expected, atol=2e-5)
     np.testing.assert_allclose(np.array([network(o) for o in obs]), expected, atol=2e-5)
     assert description.control == ("attitude" if "attitude" in name else "rotor_speeds")
     assert description.inputs == {"observation_size": 26, "features": "canonical",
-                                  "history_steps": 0}  # fmt: skip
+                                  "history_steps": history}  # fmt: skip
+    assert network.history_steps == history
 
 
 def test_an_evil_sb3_zip_is_refused_and_its_payload_never_runs(
