@@ -160,6 +160,9 @@ class FirmwareParams:
     :param thrust_cmd_min_active: commands below this are treated as 0 (-).
     :param watchdog_level_s: the firmware levels the drone after this long without setpoints (s).
     :param watchdog_lock_s: ... and locks it until reboot after this long (s).
+    :param emergency_stop_watchdog_s: once the supervisor's emergency-stop watchdog has
+        been fed, a feed later than this stops the motors until reboot (s);
+        ``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`` of ``supervisor.c``.
     :param vbat_low_v: battery voltage below which take-off is refused (V).
     :param vbat_critical_v: battery voltage at which a flight is ended (V).
     """
@@ -178,6 +181,7 @@ class FirmwareParams:
     rate_integral_limit_dps: tuple[float, float, float] = (33.3, 33.3, 166.7)
     watchdog_level_s: float = 0.5
     watchdog_lock_s: float = 2.0
+    emergency_stop_watchdog_s: float = 1.0
     vbat_low_v: float = 3.2
     vbat_critical_v: float = 3.0
 

@@ -61,7 +61,6 @@ __all__ = [
     "PRIORITY_HIGH_LEVEL",
     "PRIORITY_CRTP",
     "POSITION_CONTROL_PERIOD_S",
-    "EMERGENCY_STOP_WATCHDOG_S",
 ]
 
 logger = logging.getLogger(__name__)
@@ -89,9 +88,6 @@ PRIORITY_CRTP = 2
 """``COMMANDER_PRIORITY_CRTP``: a low-level setpoint from the radio wins over the
 high-level commander (and stops its planner) until notify-setpoint-stop."""
 
-EMERGENCY_STOP_WATCHDOG_S = 1.0
-"""``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT`` of ``supervisor.c`` (s): once fed, a feed
-later than this is an emergency stop."""
 
 POSITION_CONTROL_PERIOD_S = 0.01
 """The onboard position controller's period under the high-level commander (s)."""
@@ -186,7 +182,7 @@ class SimFirmware:
             high-level commander's setpoint from (without it, nothing).
         """
         fed = self.watchdog_fed_s
-        if fed is not None and t_s > fed + EMERGENCY_STOP_WATCHDOG_S:
+        if fed is not None and t_s > fed + self.firmware.emergency_stop_watchdog_s:
             self.shutdown = True  # an emergency stop: motors off, locked until reboot
         if self.streaming:
             silence = t_s - self.last_setpoint_s
