@@ -65,3 +65,33 @@ def test_two_processes_building_the_same_solver_at_once_share_one_build(
         assert stat.S_IMODE(part.stat().st_mode) == 0o700, part
     # Nothing was written into the callers' working directory.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]
+
+
+def test_a_build_lock_held_by_another_process_times_out_with_an_error_naming_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cf_overtake.cache import CACHE_ENV
+    from cf_overtake.mpc import acados_cache
+    from cf_overtake.mpc.acados_env import AcadosUnavailableError
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    folder = acados_cache.cache_root() / "acados" / "k"
+    with acados_cache._locked(folder):  # makes the private folders, then holds the lock
+        holder = subprocess.Popen(
+            [sys.executable, "-c", "import fcntl, sys, time\n"
+             "f = open(sys.argv[1], 'w'); fcntl.flock(f, fcntl.LOCK_EX)\n"
+             "print('held', flush=True); time.sleep(60)", str(folder / ".lock")],
+            stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with (
+            pytest.raises(AcadosUnavailableError, match=r"build lock .*\.lock.*fuser"),
+            acados_cache._locked(folder, timeout_s=0.3),
+        ):
+            pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with acados_cache._locked(folder, timeout_s=5.0):  # free again once the holder is gone
+        pass

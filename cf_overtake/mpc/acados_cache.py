@@ -57,6 +57,11 @@ _JSON = "acados_ocp.json"
 _BUILT = "BUILT"
 _PROBLEM = "problem.json"
 _PARENT = "CF_OVERTAKE_BUILD_PARENT"
+LOCK_TIMEOUT_S = 900.0
+"""How long a process waits for another one's build of the same solver (s) before it
+gives up with an error naming the lock (a build takes 5-20 s, minutes on a loaded
+machine; a lock held longer belongs to a process that hangs)."""
+_LOCK_POLL_S = 0.1
 
 
 def cache_root() -> Path:
@@ -83,19 +88,48 @@ def solver_folder(problem: ProblemData) -> Path:
 
 
 @contextlib.contextmanager
-def _locked(folder: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``folder`` (blocks while another process holds it);
-    the folder and the ones above it in the cache are the user's own (mode 0o700 when
-    created here, see :func:`cf_overtake.cache.check_private`)."""
+def _locked(folder: Path, timeout_s: float | None = None) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (waits up to ``timeout_s``, default
+    :data:`LOCK_TIMEOUT_S`, while another process holds it); the folder and the ones
+    above it in the cache are the user's own (mode 0o700 when created here, see
+    :func:`cf_overtake.cache.check_private`).
+
+    :raises AcadosUnavailableError: the lock was not free within the timeout.
+    """
     for part in (folder.parent.parent, folder.parent, folder):  # cache, acados/, solver
         private_dir(part, "acados solver cache folder")
     fd = os.open(folder / ".lock", os.O_WRONLY | os.O_CREAT, 0o600)
     with os.fdopen(fd, "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        _acquire(lock, folder / ".lock", timeout_s)
         try:
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _acquire(lock: Any, path: Path, timeout_s: float | None) -> None:
+    """Take the exclusive ``flock`` of the open file ``lock``, polling, for at most
+    ``timeout_s`` (s; None: :data:`LOCK_TIMEOUT_S`); say once when it has to wait."""
+    limit = LOCK_TIMEOUT_S if timeout_s is None else float(timeout_s)
+    deadline = time.monotonic() + limit
+    said = False
+    while True:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            pass
+        now = time.monotonic()
+        if now >= deadline:
+            raise AcadosUnavailableError(
+                f"another process has held the acados build lock {path} for over "
+                f"{limit:.0f} s: find it with `fuser {path}` and stop it, or clear the "
+                f"cache folder {path.parent} if no process is building"
+            )
+        if not said:
+            log.warning("waiting for another process building the solver in %s", path.parent)
+            said = True
+        time.sleep(min(_LOCK_POLL_S, max(deadline - now, 0.0)))
 
 
 def _check_tree(folder: Path) -> None:
