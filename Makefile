@@ -22,12 +22,13 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/demo.py
 
+# Two pytest-xdist workers: our machines and CI have 2 cores (the tests run single-threaded).
 test: lint
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests -n 2
 
 # Everything but the tests marked slow (< 60 s).
 test-fast: $(STAMP)
-	$(PY) -m pytest tests -m "not slow and not hardware"
+	$(PY) -m pytest tests -n 2 -m "not slow and not hardware"
 
 lint: $(STAMP)
 	$(PY) -m ruff check cf_overtake scripts tests

@@ -112,7 +112,9 @@ def test_obstacle_flies_takeoff_go_to_and_land_through_cflib(tmp_path: Path) -> 
         np.testing.assert_allclose(
             link.latest_estimate().state[:3], drone.true_state()[:3], atol=0.02
         )
-        assert world.drone(EGO).true_state()[2] == pytest.approx(0.0, abs=1e-6)  # untouched
+        # untouched: on the floor, to within one 2 ms physics step of gravity (g dt^2 =
+        # 3.9e-5 m) when the world thread is read between its step and its floor clamp
+        assert world.drone(EGO).true_state()[2] == pytest.approx(0.0, abs=1e-4)
 
 
 def test_a_fed_watchdog_stops_the_drone_when_the_feeds_stop() -> None:
