@@ -474,3 +474,14 @@ def test_two_drone_fault_names_parse() -> None:
 
     assert parse_faults("two_drone") == TWO_DRONE_FAULT_NAMES
     assert parse_faults("obstacle_drift") == ("obstacle_drift",)
+
+
+def test_a_negative_sim_offset_parses_with_or_without_the_equals_sign() -> None:
+    from cf_overtake.hardware.fly_cli import parse_args
+
+    assert parse_args(["--sim", "--sim-offset", "-1.06,1.06"]).sim_offset_m == (-1.06, 1.06)
+    assert parse_args(["--sim", "--sim-offset=-1.5,-0.5"]).sim_offset_m == (-1.5, -0.5)
+    assert parse_args(["--sim", "--sim-offset", "0.5,-1"]).sim_offset_m == (0.5, -1.0)
+    assert parse_args(["--sim"]).sim_offset_m == FlyArgs().sim_offset_m
+    with pytest.raises(SystemExit):  # a flag after it is still a flag, not an offset
+        parse_args(["--sim", "--sim-offset", "--fast"])

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 import typing
 from collections.abc import Callable, Sequence
 from dataclasses import fields
 from typing import Any
 
 from cf_overtake.cli import OneLineParser, field_default
-from cf_overtake.hardware.fly_args import FlyArgs
+from cf_overtake.hardware.fly_args import FlyArgs, parse_pair
 
 __all__ = ["param_docs", "build_parser", "parse_args"]
 
@@ -100,9 +101,34 @@ def _shown(value: Any) -> str:
     return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
 
 
+def _join_negative_pairs(argv: Sequence[str]) -> list[str]:
+    """``["--sim-offset", "-1.0,0.5"]`` -> ``["--sim-offset=-1.0,0.5"]`` for the options
+    that take an ``X,Y`` pair: argparse reads a value starting with ``-`` as an option."""
+    pairs = set()
+    for f in fields(FlyArgs):
+        cli = f.metadata.get("cli", {})
+        if cli.get("parse") is parse_pair:
+            pairs.add(cli.get("flag") or "--" + f.name.replace("_", "-"))
+    out: list[str] = []
+    it = iter(argv)
+    for token in it:
+        if token in pairs:
+            value = next(it, None)
+            if value is not None and re.match(r"-[\d.]", value):
+                out.append(f"{token}={value}")
+                continue
+            out.append(token)
+            if value is not None:
+                out.append(value)
+            continue
+        out.append(token)
+    return out
+
+
 def parse_args(argv: Sequence[str] | None = None, description: str | None = None) -> FlyArgs:
     """Command line -> :class:`FlyArgs` (see its docstring for every field)."""
-    values = vars(build_parser(description).parse_args(argv))
+    argv = sys.argv[1:] if argv is None else argv
+    values = vars(build_parser(description).parse_args(_join_negative_pairs(argv)))
     for f in fields(FlyArgs):
         if f.metadata.get("cli", {}).get("repeat"):  # appended: a list, or None if absent
             given = values[f.name]
