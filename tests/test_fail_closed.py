@@ -137,8 +137,9 @@ def test_the_simulated_drone_refuses_non_finite_settings(field: str, value: obje
         DroneConfig(**{field: value})
 
 
+@pytest.mark.parametrize("fast", [True, False], ids=["sim-fast", "virtual-crazyflie"])
 def test_a_flight_whose_simulation_diverges_is_a_failed_flight(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    fast: bool, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from cf_overtake.hardware.sim_drone import SimDrone
 
@@ -150,7 +151,7 @@ def test_a_flight_whose_simulation_diverges_is_a_failed_flight(
             self._data.qvel[0] = 1e300
         original(self)
 
-    args = FlyArgs(sim=True, fast=True, live=False, figures=False, out_dir=str(tmp_path / "f"))
+    args = FlyArgs(sim=True, fast=fast, live=False, figures=False, out_dir=str(tmp_path / "f"))
     with (
         patch.object(app, "_load_policy", return_value=GoToPolicy()),
         patch.object(SimDrone, "step", diverging),

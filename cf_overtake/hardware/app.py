@@ -39,7 +39,7 @@ from cf_overtake.hardware.fly_links import make_links
 from cf_overtake.hardware.fly_links import sim_config as _sim_config
 from cf_overtake.hardware.fly_policy import PolicyLoadError, fly_mpc_settings, policy_control
 from cf_overtake.hardware.fly_policy import load_fly_policy as _load_policy
-from cf_overtake.hardware.link import LinkError, SimulationUnstableError
+from cf_overtake.hardware.link import Link, LinkError, SimulationUnstableError
 from cf_overtake.hardware.obstacle_drone import ObstacleDrone
 from cf_overtake.hardware.sim_link import SimLink
 from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
@@ -179,6 +179,10 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
                     link.run_for(1.0)
                 except SimulationUnstableError as diverged:
                     result.outcome, result.reason = Outcome.SIM_UNSTABLE, str(diverged)
+            for one in (link, obstacle_link):  # a virtual Crazyflie's physics gave way:
+                diverged = _virtual_divergence(one)  # its link went silent, but that is
+                if diverged:  # not what ended the flight
+                    result.outcome, result.reason = Outcome.SIM_UNSTABLE, diverged
     except KeyboardInterrupt:
         live.close()
         log.metadata["interrupted"] = 1
@@ -290,6 +294,18 @@ def run(args: FlyArgs) -> dict[str, Any]:
     if args.faults:
         return run_campaign(args)
     return run_flight(args)[1]
+
+
+def _virtual_divergence(link: Link | None) -> str:
+    """Why the virtual Crazyflie behind ``link`` stopped simulating (its MuJoCo state
+    diverged), or "" (it did not, or ``link`` is not a ``sim://`` one)."""
+    uri = str(getattr(link, "uri", ""))
+    if link is None or not uri.startswith("sim://"):
+        return ""
+    from cf_overtake.hardware.virtual_cf.driver import running_firmware
+
+    firmware = running_firmware(uri)
+    return "" if firmware is None else str(getattr(firmware.drone, "unstable", "") or "")
 
 
 def _rng(seed: int) -> Any:
