@@ -20,6 +20,8 @@ import os, signal, sys
 from pathlib import Path
 if sys.argv[1] == "ignore-ctrl-c":  # what a pool worker does
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+else:  # a user's script, whatever disposition the test runner's process left to inherit
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 from cf_overtake.mpc import acados_cache
 child = (
     "from cf_overtake.mpc.acados_cache import _die_with_parent; _die_with_parent(); "

@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
 from unittest.mock import patch
@@ -120,7 +121,19 @@ def test_a_worker_that_cannot_start_is_an_error_not_a_retry() -> None:
         _run_all(ex, [("square", 1)] * 3)
 
 
+@pytest.fixture
+def default_ctrl_c() -> Iterator[None]:
+    """Ctrl-C raises KeyboardInterrupt, as in a user's script, whatever the test
+    runner's process had set (restored afterwards)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.slow
+@pytest.mark.usefixtures("default_ctrl_c")
 def test_ctrl_c_kills_the_running_tasks_and_the_workers_restart_next_time(
     tmp_path: Path,
 ) -> None:
