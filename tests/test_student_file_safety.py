@@ -148,6 +148,19 @@ def test_an_evil_sb3_zip_is_refused_and_its_payload_never_runs(
     assert marker.exists()
 
 
+def test_the_sb3_loader_refuses_without_the_explicit_opt_in(foreign: Path, tmp_path: Path) -> None:
+    from cf_overtake.policies.student import load_student_sb3
+
+    marker = tmp_path / "pwned"
+    evil = _rewrite(foreign, tmp_path / "evil.zip", {"data": _evil_data(foreign, marker)})
+    for flag in (False, 1, "yes"):
+        with pytest.raises(PermissionError, match="trust_pickle=True"):
+            load_student_sb3(evil, trust_pickle=flag)  # type: ignore[arg-type]
+    with pytest.raises(PermissionError):
+        load_student_sb3(evil)
+    assert not marker.exists()
+
+
 def test_a_payload_beside_a_valid_description_is_never_unpickled(
     student: Path, tmp_path: Path
 ) -> None:

@@ -4,8 +4,8 @@ forward pass for batch-1 inference.
 A torch forward of the SB3 policy costs ~50-100 us per call at batch 1 (dispatch
 overhead, measured here); the same network in a few preallocated NumPy calls costs
 ~10 us. :class:`StudentNetwork` holds the actor's weights (the observation
-normalisation folded into the first layer) and gives the actions of
-``PPO.load(path).predict(obs, deterministic=True)`` (a test pins the equality).
+normalisation folded into the first layer) and gives the actions of the SB3 policy's
+``predict(obs, deterministic=True)`` (a test pins the equality).
 
 ``load_student_policy`` is what ``load_policy("nn")`` and ``load_policy("x.zip")`` call;
 it reads the zip without unpickling anything (:mod:`cf_overtake.policies.student_file`).
@@ -436,11 +436,20 @@ class StudentPolicy:
         return np.asarray(states), np.asarray(controls)
 
 
-def load_student_sb3(path: str | Path) -> Any:
+def load_student_sb3(path: str | Path, *, trust_pickle: bool = False) -> Any:
     """The saved student as an SB3 PPO model (on the CPU).
 
-    ``PPO.load`` unpickles entries of the zip, i.e. runs code stored in the file: only
-    for files you trust (the distiller's own, ``trust_pickle=True``)."""
+    ``PPO.load`` unpickles entries of the zip, i.e. runs code stored in the file, so it
+    only runs when the caller passes ``trust_pickle=True`` (files you trust: the
+    ``--trust-pickled-student`` and ``add-description`` opt-ins).
+
+    :raises PermissionError: ``trust_pickle`` not True (nothing is read).
+    """
+    if trust_pickle is not True:
+        raise PermissionError(
+            "opening a student with PPO.load runs code stored in the file: pass "
+            "trust_pickle=True only for files you trust, or load it with read_student"
+        )
     from stable_baselines3 import PPO
 
     path = Path(path)
@@ -489,7 +498,7 @@ def load_student_network(
     if not (trust_pickle and not _has_description(path)):
         network, description = read_student(path)
         return network, description.meta
-    model = load_student_sb3(path)
+    model = load_student_sb3(path, trust_pickle=True)  # the caller's opt-in, checked above
     layout = tuple(getattr(model.observation_space, "shape", ()) or ())
     if layout != (OBS_SIZE,):
         raise StudentFileError(

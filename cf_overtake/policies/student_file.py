@@ -563,7 +563,7 @@ def add_description(path: str | Path) -> StudentDescription:
     from cf_overtake.policies.student import load_student_sb3
 
     path = Path(path)
-    model = load_student_sb3(path)
+    model = load_student_sb3(path, trust_pickle=True)  # add-description is the opt-in
     description = describe_model(model)
     write_description(path, description)
     network, _ = read_student(path)
