@@ -224,6 +224,26 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     return result, summary
 
 
+def _campaign_summary(
+    args: FlyArgs, config: FlightConfig, scenario: Any, results: list[Any], start: float
+) -> dict[str, Any]:
+    """A campaign's JSON summary (its cases, how many ended safe), written to
+    ``args.json_path``; ``start`` is the campaign's ``time.monotonic()`` (s)."""
+    summary = {
+        "policy": args.policy,
+        "control": config.control,
+        "scenario": scenario.name,
+        "faults": list(args.faults),
+        "seeds": list(args.campaign_seeds),
+        "cases": [r.as_dict() for r in results],
+        "safe": sum(r.safe for r in results),
+        "total": len(results),
+        "wall_time_s": time.monotonic() - start,
+    }
+    _write_json(summary, args.json_path)
+    return summary
+
+
 def run_campaign(args: FlyArgs) -> dict[str, Any]:
     """The fault-injection campaign; prints the table, returns the JSON summary."""
     from cf_overtake.hardware.faults import run_fault_campaign, summary_table
@@ -246,19 +266,7 @@ def run_campaign(args: FlyArgs) -> dict[str, Any]:
     )
     table = summary_table(results)
     print(table, file=sys.stderr if args.json_path == "-" else sys.stdout)
-    summary = {
-        "policy": args.policy,
-        "control": config.control,
-        "scenario": scenario.name,
-        "faults": list(args.faults),
-        "seeds": list(args.campaign_seeds),
-        "cases": [r.as_dict() for r in results],
-        "safe": sum(r.safe for r in results),
-        "total": len(results),
-        "wall_time_s": time.monotonic() - start,
-    }
-    _write_json(summary, args.json_path)
-    return summary
+    return _campaign_summary(args, config, scenario, results, start)
 
 
 def _two_drone_campaign(
@@ -274,19 +282,7 @@ def _two_drone_campaign(
         for seed in args.campaign_seeds
     ]
     print(two_drone_table(results), file=sys.stderr if args.json_path == "-" else sys.stdout)
-    summary = {
-        "policy": args.policy,
-        "control": config.control,
-        "scenario": scenario.name,
-        "faults": list(args.faults),
-        "seeds": list(args.campaign_seeds),
-        "cases": [r.as_dict() for r in results],
-        "safe": sum(r.safe for r in results),
-        "total": len(results),
-        "wall_time_s": time.monotonic() - start,
-    }
-    _write_json(summary, args.json_path)
-    return summary
+    return _campaign_summary(args, config, scenario, results, start)
 
 
 def run(args: FlyArgs) -> dict[str, Any]:

@@ -44,6 +44,7 @@ __all__ = [
     "FAULT_NAMES",
     "fault_plan",
     "FaultCaseResult",
+    "track_figures",
     "run_fault_case",
     "run_fault_campaign",
     "summary_table",
@@ -141,6 +142,23 @@ def _ended(link: SimLink, outcome: Outcome, ground_z: float) -> str:
     return "landed" if outcome in (Outcome.LANDED, Outcome.LANDED_BLIND) else "stopped"
 
 
+def track_figures(
+    fence: Geofence, times: np.ndarray, positions: np.ndarray, loop_end_s: float
+) -> dict[str, Any]:
+    """A case's figures from the true track (times (T,) s, positions (T, 3) m):
+    ``geofence_breach`` (outside the fence while the control loop ran, until
+    ``loop_end_s``), ``breach_after_loop`` (only after), the largest |x|, |y| and z (m)."""
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    outside = np.array([bool(fence.breach(p, check_floor=False)) for p in positions], bool)
+    in_loop = np.asarray(times) <= loop_end_s
+    return {
+        "geofence_breach": bool(np.any(outside & in_loop)),
+        "breach_after_loop": bool(np.any(outside & ~in_loop)),
+        "max_abs_xy_m": float(np.abs(positions[:, :2]).max()) if len(positions) else 0.0,
+        "max_z_m": float(positions[:, 2].max()) if len(positions) else 0.0,
+    }
+
+
 def run_fault_case(
     policy: Policy,
     scenario: Scenario,
@@ -173,9 +191,7 @@ def run_fault_case(
         positions = np.array([s[:3] for _, s, _ in link.history])
         ground_z = float(positions[0, 2]) if len(positions) else 0.0
         ended = _ended(link, result.outcome, ground_z)
-    outside = np.array([bool(fence.breach(p, check_floor=False)) for p in positions])
-    in_loop = times <= loop_end_s
-    breach = bool(np.any(outside & in_loop))
+    track = track_figures(fence, times, positions, loop_end_s)
     return FaultCaseResult(
         fault=fault,
         seed=seed,
@@ -183,11 +199,8 @@ def run_fault_case(
         outcome=str(result.outcome),
         reason=result.reason,
         ended=ended,
-        safe=ended not in ("airborne", "sim_unstable") and not breach,
-        geofence_breach=breach,
-        breach_after_loop=bool(np.any(outside & ~in_loop)),
-        max_abs_xy_m=float(np.abs(positions[:, :2]).max()) if len(positions) else 0.0,
-        max_z_m=float(positions[:, 2].max()) if len(positions) else 0.0,
+        safe=ended not in ("airborne", "sim_unstable") and not track["geofence_breach"],
+        **track,
         touchdown_speed_mps=link.touchdown_speed_mps,
         reached_target=result.reached_target,
         min_obstacle_distance_m=result.min_obstacle_distance_m,

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from cf_overtake.envs.scenarios import Scenario
-from cf_overtake.hardware.faults import SETTLE_AFTER_S, FaultCaseResult
+from cf_overtake.hardware.faults import SETTLE_AFTER_S, FaultCaseResult, track_figures
 from cf_overtake.hardware.flight import FlightConfig, FlightResult, Outcome, fly
 from cf_overtake.hardware.link import LinkError
 from cf_overtake.hardware.obstacle_drone import ObstacleDrone
@@ -155,8 +155,7 @@ def run_two_drone_case(
         history = [(s, p) for s, p, _ in _history(uri)]
     times = np.array([s for s, _ in history])
     positions = np.array([p[:3] for _, p in history]).reshape(-1, 3)
-    outside = np.array([bool(fence.breach(p, check_floor=False)) for p in positions])
-    breach = bool(np.any(outside & (times <= loop_end_s)))
+    track = track_figures(fence, times, positions, loop_end_s)
     return TwoDroneCaseResult(
         fault=fault,
         seed=seed,
@@ -166,12 +165,9 @@ def run_two_drone_case(
         ended=ended,
         safe=ended != "airborne"
         and obstacle_ended != "airborne"
-        and not breach
+        and not track["geofence_breach"]
         and world.contact_steps == 0,
-        geofence_breach=breach,
-        breach_after_loop=bool(np.any(outside & (times > loop_end_s))),
-        max_abs_xy_m=float(np.abs(positions[:, :2]).max()) if len(positions) else 0.0,
-        max_z_m=float(positions[:, 2].max()) if len(positions) else 0.0,
+        **track,
         touchdown_speed_mps=ego.touchdown_speed_mps,
         reached_target=result.reached_target,
         min_obstacle_distance_m=result.min_obstacle_distance_m,
