@@ -7,6 +7,7 @@ import argparse
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any, NoReturn
@@ -15,6 +16,7 @@ __all__ = [
     "OneLineParser",
     "field_default",
     "check_output_file",
+    "output_file",
     "check_output_folder",
     "check_distinct_outputs",
     "EXIT_USAGE",
@@ -75,6 +77,20 @@ def check_output_file(path: str | Path, what: str, suffix: str | None = None) ->
     if suffix is not None and path.suffix.lower() != suffix:
         raise ValueError(f"{what} {path}: the file is written as {suffix}")
     check_output_folder(path.parent, f"{what} {path}")
+
+
+def output_file(suffix: str | None = None) -> Callable[[str], str]:
+    """An argparse ``type`` for an output file: the path if :func:`check_output_file`
+    accepts it, else the parser's one-line error naming the flag."""
+
+    def parse(text: str) -> str:
+        try:
+            check_output_file(text, "the file", suffix)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
+
+    return parse
 
 
 def check_distinct_outputs(outputs: dict[str, str | Path | None]) -> None:

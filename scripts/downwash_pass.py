@@ -99,7 +99,7 @@ def run(keep_outs: dict, heights: list[float], seeds: int, jitter_m: float) -> d
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, fly, print a table (and write --json); exit code 0."""
-    from cf_overtake.cli import OneLineParser, check_output_file
+    from cf_overtake.cli import OneLineParser, output_file
     from cf_overtake.jsonio import write_json
     from cf_overtake.params import DEFAULT_PARAMS
 
@@ -110,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jitter", type=float, default=0.02, help="start jitter per axis (m)")
     parser.add_argument("--radii", type=float, nargs=3, default=None, metavar=("RX", "RY", "RZ"),
                         help="the ellipsoid's radii (m; default 3d, 3d, 0.3)")  # fmt: skip
-    parser.add_argument("--json", default=None, help="write the figures here")
+    parser.add_argument(
+        "--json", default=None, type=output_file(".json"), help="write the figures here"
+    )
     args = parser.parse_args(argv)
     if args.seeds < 1 or not all(0.0 < h < 0.9 and math.isfinite(h) for h in args.heights):
         parser.error("--seeds must be >= 1 and --heights in (0, 0.9) m")
@@ -119,11 +121,6 @@ def main(argv: list[str] | None = None) -> int:
     radii = args.radii or [DEFAULT_PARAMS.safety_radius_m, DEFAULT_PARAMS.safety_radius_m, 0.3]
     if not all(0.0 < r < 1.0 for r in radii):
         parser.error("--radii must lie in (0, 1) m")
-    if args.json is not None:
-        try:
-            check_output_file(args.json, "--json", ".json")
-        except ValueError as e:
-            parser.error(str(e))
     keep_outs = {"sphere": None, "ellipsoid": [float(r) for r in radii]}
     result = run(keep_outs, args.heights, args.seeds, args.jitter)
     print(f"{'keep-out':10} {'h (m)':>6} {'seed':>4} {'ok':>3} {'coll':>4} {'min sep':>8} "

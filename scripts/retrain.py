@@ -17,13 +17,13 @@ def main(argv: list[str] | None = None) -> int:
     """Parse, retrain, print where the student is; the exit code."""
     import torch
 
-    from cf_overtake.cli import OneLineParser, check_output_file
+    from cf_overtake.cli import OneLineParser, output_file
     from cf_overtake.distill.retrain import retrain
 
     torch.set_num_threads(1)  # 2 threads spin-wait on 2-core machines
     parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", help="a finished run folder (its manifest.json)")
-    parser.add_argument("out", help="the new student .zip")
+    parser.add_argument("out", type=output_file(".zip"), help="the new student .zip")
     parser.add_argument("--epochs", type=int, default=30, help="passes over the labels")
     parser.add_argument("--history-steps", type=int, default=None, help="remembered steps")
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden widths")
@@ -42,10 +42,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
-    try:
-        check_output_file(args.out, "out", ".zip")
-    except ValueError as e:
-        parser.error(str(e))
     changes = {k: v for k, v in (("history_steps", args.history_steps), ("seed", args.seed),
                                  ("net_arch", args.net_arch),
                                  ("action_change_weight", args.action_change_weight),

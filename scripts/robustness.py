@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments, evaluate, print one line per condition; the exit code."""
-    from cf_overtake.cli import OneLineParser, check_output_file
+    from cf_overtake.cli import OneLineParser, output_file
     from cf_overtake.evaluate import EvaluationInterrupted
     from cf_overtake.robustness import CONDITIONS, evaluate_conditions
 
@@ -42,15 +42,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--filter", action="store_true", help="wrap a student in the MPC safety filter and monitor"
     )
-    parser.add_argument("--json", default=None, help="write the figures here")
+    parser.add_argument(
+        "--json", default=None, type=output_file(".json"), help="write the figures here"
+    )
     args = parser.parse_args(argv)  # fmt: skip
     if args.episodes < 1 or args.seed < 0 or (args.workers is not None and args.workers < 1):
         parser.error("--episodes and --workers must be >= 1, --seed >= 0")
-    if args.json is not None:
-        try:
-            check_output_file(args.json, "--json", ".json")
-        except ValueError as e:
-            parser.error(str(e))
     options = {"safety_filter": True} if args.filter else {}
     try:
         result = evaluate_conditions(

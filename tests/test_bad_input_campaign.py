@@ -289,3 +289,20 @@ def test_a_finished_video_is_renamed_into_place(tmp_path: Path) -> None:
             sink.append(np.zeros((64, 64, 3), np.uint8))
         assert not path.exists()  # written under a temporary name until finished
     assert path.stat().st_size > 0 and [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
+
+
+def test_an_output_file_flag_is_checked_by_the_parser_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cf_overtake.cli import OneLineParser, output_file
+
+    parser = OneLineParser(prog="tool")
+    parser.add_argument("--json", type=output_file(".json"))
+    assert parser.parse_args(["--json", str(tmp_path / "new" / "a.json")]).json.endswith("a.json")
+    assert (tmp_path / "new").is_dir()  # its folder made, as check_output_file does
+    for bad, why in ((tmp_path, "is a folder"), (tmp_path / "a.csv", "written as .json")):
+        with pytest.raises(SystemExit) as stop:
+            parser.parse_args(["--json", str(bad)])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "argument --json" in err and why in err
