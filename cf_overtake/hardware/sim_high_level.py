@@ -19,22 +19,71 @@ packets), not from their code:
   stops its planner; notify-setpoint-stop hands the priority back
   (:class:`~cf_overtake.hardware.sim_drone.SimFirmware` does the priorities).
 
-Yaw is held at zero (the project's controllers hold it there); the planner's yaw
-and trajectories uploaded to memory are not emulated.
+- trajectories (``crtp_commander_high_level.c``'s ``define_trajectory`` and
+  ``start_trajectory2``, ``pptraj.c``'s ``piecewise_eval``): the host writes poly4d
+  pieces into the 4096-byte trajectory memory (:meth:`HighLevelCommander.write_memory`,
+  the memory subsystem's handler), defines a trajectory as (offset, number of pieces)
+  of it under an id (31 ids) and starts one: the pieces are flown from the start time,
+  each stretched by the time scale, optionally reversed or shifted so that it begins at
+  the current setpoint (``relative``); past its end the commander holds the last
+  piece's end point at rest, still ``FLYING``. Only the uncompressed poly4d type is
+  emulated (a compressed one is refused, ``ENOEXEC``). The firmware points into the
+  memory while it flies; here the pieces are read out when the trajectory starts
+  (rewriting the memory under a flying trajectory is not emulated).
+
+Yaw is held at zero (the project's controllers hold it there): the planner's yaw, and
+the yaw polynomials of an uploaded trajectory, are not emulated.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import errno
+import struct
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
 
-__all__ = ["PlannerState", "PolynomialPlan", "HighLevelCommander", "HL_COMMAND"]
+from cf_overtake.hardware.trajectory import (
+    POLY4D_BYTES,
+    TRAJECTORY_MEMORY_BYTES,
+    TrajectoryPiece,
+    evaluate_pieces,
+    powers,
+    seventh_order,
+    unpack_pieces,
+)
 
-HL_COMMAND = {"stop": 3, "takeoff": 7, "land": 8, "go_to": 12}
+__all__ = [
+    "PlannerState",
+    "PolynomialPlan",
+    "PiecewisePlan",
+    "HighLevelCommander",
+    "HL_COMMAND",
+    "NUM_TRAJECTORY_DEFINITIONS",
+    "TRAJECTORY_LOCATION_MEM",
+    "TRAJECTORY_TYPE_POLY4D",
+    "decode_trajectory_command",
+]
+
+HL_COMMAND = {
+    "stop": 3,
+    "start_trajectory": 5,
+    "define_trajectory": 6,
+    "takeoff": 7,
+    "land": 8,
+    "go_to": 12,
+    "start_trajectory_2": 13,
+}
 """The firmware's command codes of the ones emulated (``COMMAND_STOP``,
-``COMMAND_TAKEOFF_2``, ``COMMAND_LAND_2``, ``COMMAND_GO_TO_2``)."""
+``COMMAND_START_TRAJECTORY``, ``COMMAND_DEFINE_TRAJECTORY``, ``COMMAND_TAKEOFF_2``,
+``COMMAND_LAND_2``, ``COMMAND_GO_TO_2``, ``COMMAND_START_TRAJECTORY_2``)."""
+NUM_TRAJECTORY_DEFINITIONS = 31
+"""Trajectory ids 0-30 (``NUM_TRAJECTORY_DEFINITIONS``)."""
+TRAJECTORY_LOCATION_MEM = 1
+"""A trajectory in the trajectory memory (``TRAJECTORY_LOCATION_MEM``; 0 = undefined)."""
+TRAJECTORY_TYPE_POLY4D = 0
+"""Uncompressed poly4d pieces (``CRTP_CHL_TRAJECTORY_TYPE_POLY4D``; 1 = compressed)."""
 
 
 class PlannerState(StrEnum):
@@ -44,17 +93,6 @@ class PlannerState(StrEnum):
     FLYING = "flying"
     LANDING = "landing"
     DISABLED = "disabled"
-
-
-def _powers(s: float, derivative: int) -> np.ndarray:
-    """d^k/ds^k of (1, s, ..., s^7) at s."""
-    row = np.zeros(8)
-    for n in range(derivative, 8):
-        coefficient = 1.0
-        for m in range(derivative):
-            coefficient *= n - m
-        row[n] = coefficient * s ** (n - derivative)
-    return row
 
 
 @dataclass(frozen=True)
@@ -80,13 +118,7 @@ class PolynomialPlan:
     ) -> PolynomialPlan:
         """The plan from (position m, velocity m/s, acceleration m/s^2) ``start`` to
         ``end`` in ``duration_s``, with zero jerk at both ends."""
-        if not duration_s > 0:
-            raise ValueError(f"a plan's duration is in s, > 0; got {duration_s}")
-        rows = [_powers(0.0, k) for k in range(4)] + [_powers(duration_s, k) for k in range(4)]
-        matrix = np.array(rows)
-        zero = np.zeros(3)
-        values = np.array([*start, zero, *end, zero])  # (8, 3)
-        return cls(float(t0_s), float(duration_s), np.linalg.solve(matrix, values).T)
+        return cls(float(t0_s), float(duration_s), seventh_order(duration_s, start, end))
 
     def finished(self, t_s: float) -> bool:
         """The plan has ended at firmware time t_s (s)."""
@@ -98,8 +130,65 @@ class PolynomialPlan:
         s = min(max(t_s - self.t0_s, 0.0), self.duration_s)
         c = self.coefficients
         if s >= self.duration_s:
-            return c @ _powers(s, 0), np.zeros(3), np.zeros(3)
-        return c @ _powers(s, 0), c @ _powers(s, 1), c @ _powers(s, 2)
+            return c @ powers(s, 0), np.zeros(3), np.zeros(3)
+        return c @ powers(s, 0), c @ powers(s, 1), c @ powers(s, 2)
+
+
+@dataclass(frozen=True)
+class PiecewisePlan:
+    """An uploaded trajectory being flown (``pptraj.c``'s ``piecewise_traj``).
+
+    :param t0_s: its start (firmware time, s).
+    :param pieces: its poly4d pieces, as read from the trajectory memory.
+    :param time_scale: each piece stretched by this (> 1: slower), > 0.
+    :param reversed: flown from its end back to its start.
+    :param shift_m: added to every position (m): ``relative`` starts it at the setpoint.
+    """
+
+    t0_s: float
+    pieces: tuple[TrajectoryPiece, ...]
+    time_scale: float = 1.0
+    reversed: bool = False
+    shift_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def duration_s(self) -> float:
+        """Its length, stretched (s)."""
+        return sum(piece.duration_s for piece in self.pieces) * self.time_scale
+
+    def finished(self, t_s: float) -> bool:
+        """Its last piece has ended at firmware time t_s (s)."""
+        return t_s >= self.t0_s + self.duration_s
+
+    def evaluate(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position (m), velocity (m/s), acceleration (m/s^2) at t_s (s); past its end,
+        the end point at rest (reversed: the first piece's start)."""
+        t = t_s - self.t0_s
+        if not self.reversed:
+            p, v, a = evaluate_pieces(self.pieces, t, self.time_scale)
+            return p + self.shift_m, v, a
+        if t >= self.duration_s:
+            return self.pieces[0].evaluate(0.0)[0] + self.shift_m, np.zeros(3), np.zeros(3)
+        p, v, a = evaluate_pieces(self.pieces, self.duration_s - t, self.time_scale)
+        return p + self.shift_m, -v, a
+
+
+def decode_trajectory_command(data: bytes) -> tuple | None:
+    """A trajectory packet of port 8 (cflib's layouts) as a message for the firmware:
+    ``("define_trajectory", id, location, type, offset bytes, n_pieces)`` or
+    ``("start_trajectory", id, time_scale, relative, reversed)``; None for any other
+    (or a short) packet."""
+    command = data[0] if data else -1
+    if command == HL_COMMAND["define_trajectory"] and len(data) >= 9:
+        _, trajectory_id, location, kind, offset, n_pieces = struct.unpack("<BBBBIB", data[:9])
+        return ("define_trajectory", trajectory_id, location, kind, offset, n_pieces)
+    if command == HL_COMMAND["start_trajectory"] and len(data) >= 9:
+        _, _, relative, reverse, trajectory_id, scale = struct.unpack("<BBBBBf", data[:9])
+        return ("start_trajectory", trajectory_id, scale, bool(relative), bool(reverse))
+    if command == HL_COMMAND["start_trajectory_2"] and len(data) >= 10:
+        _, _, relative, _, reverse, trajectory_id, scale = struct.unpack("<BBBBBBf", data[:10])
+        return ("start_trajectory", trajectory_id, scale, bool(relative), bool(reverse))
+    return None
 
 
 class HighLevelCommander:
@@ -108,9 +197,13 @@ class HighLevelCommander:
 
     def __init__(self) -> None:
         self.state = PlannerState.IDLE
-        self.plan: PolynomialPlan | None = None
+        self.plan: PolynomialPlan | PiecewisePlan | None = None
         self._last_position = np.zeros(3)
         self._last_velocity = np.zeros(3)
+        self.memory = bytearray(TRAJECTORY_MEMORY_BYTES)
+        """The trajectory memory (``trajectories_memory``), written by the host."""
+        self.definitions: dict[int, tuple[int, int, int, int]] = {}
+        """Trajectory id -> (location, type, offset bytes, n_pieces)."""
 
     @property
     def stopped(self) -> bool:
@@ -158,6 +251,63 @@ class HighLevelCommander:
         else:
             begin, end = start, (goal, np.zeros(3), np.zeros(3))
         self.plan = PolynomialPlan.between(t_s, duration_s, begin, end)
+        self.state = PlannerState.FLYING
+        return 0
+
+    # ------------------------------------------------------------------ trajectories
+    def write_memory(self, offset: int, data: bytes) -> bool:
+        """The memory subsystem's write into the trajectory memory at byte ``offset``;
+        False (nothing written) if it does not fit."""
+        if offset < 0 or offset + len(data) > len(self.memory):
+            return False
+        self.memory[offset : offset + len(data)] = data
+        return True
+
+    def read_memory(self, offset: int, length: int) -> bytes | None:
+        """``length`` bytes of the trajectory memory from ``offset``; None if outside."""
+        if offset < 0 or offset + length > len(self.memory):
+            return None
+        return bytes(self.memory[offset : offset + length])
+
+    def define_trajectory(
+        self, trajectory_id: int, location: int, kind: int, offset: int, n_pieces: int
+    ) -> int:
+        """``COMMAND_DEFINE_TRAJECTORY``: name (offset bytes, n_pieces) of the memory;
+        ``ENOEXEC`` for an id past the 31."""
+        if not 0 <= trajectory_id < NUM_TRAJECTORY_DEFINITIONS:
+            return errno.ENOEXEC
+        self.definitions[trajectory_id] = (location, kind, offset, n_pieces)
+        return 0
+
+    def start_trajectory(
+        self,
+        t_s: float,
+        trajectory_id: int,
+        time_scale: float = 1.0,
+        relative: bool = False,
+        reversed: bool = False,
+    ) -> int:
+        """``COMMAND_START_TRAJECTORY_2``: fly the defined trajectory from t_s (s).
+
+        Nothing happens (0) for an undefined id or one not in memory, as in the firmware;
+        ``ENOEXEC`` for a compressed trajectory (not emulated) or pieces outside the
+        memory, or a time scale that is not > 0 (the firmware would divide by it)."""
+        location, kind, offset, n_pieces = self.definitions.get(trajectory_id, (0, 0, 0, 0))
+        if location != TRAJECTORY_LOCATION_MEM:
+            return 0
+        end = offset + n_pieces * POLY4D_BYTES
+        if kind != TRAJECTORY_TYPE_POLY4D or n_pieces < 1 or end > len(self.memory):
+            return errno.ENOEXEC
+        if not time_scale > 0:
+            return errno.ENOEXEC
+        pieces = tuple(unpack_pieces(bytes(self.memory), offset, n_pieces))
+        plan = PiecewisePlan(float(t_s), pieces, float(time_scale), bool(reversed))
+        if relative:  # begins where the setpoint is
+            begin = plan.evaluate(t_s)[0]
+            plan = PiecewisePlan(
+                plan.t0_s, pieces, plan.time_scale, plan.reversed, self._last_position - begin
+            )
+        self.plan = plan
         self.state = PlannerState.FLYING
         return 0
 
