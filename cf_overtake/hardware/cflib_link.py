@@ -10,7 +10,9 @@ loss is counted from the gaps in the state log's timestamps, radio retries come 
 marks the link lost. The supervisor's state is read with ``cf.supervisor.read_bitfield``.
 It is also a :class:`~cf_overtake.hardware.link.HighLevelCommander` (take-off, go-to,
 land and stop through ``cf.high_level_commander``; the supervisor's emergency-stop
-watchdog), how the obstacle drone is flown.
+watchdog) and a :class:`~cf_overtake.hardware.trajectory.TrajectoryCommander` (poly4d
+pieces written to the trajectory memory, defined and started), how the obstacle drone
+is flown.
 
 Every wait on cflib is bounded by our own timeout (cflib's ``Param.set_value`` alone
 waits 60 s for the parameter download, then raises a bare ``Exception``): a Crazyflie
@@ -40,6 +42,7 @@ from typing import Any
 
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.mem import MemoryElement, Poly4D
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
 from cf_overtake.hardware.cflib_logs import make_battery_log_config, make_state_log_config
@@ -67,6 +70,7 @@ from cf_overtake.hardware.link import (
     SupervisorState,
 )
 from cf_overtake.hardware.link_health import StreamLossMeter, retries_from_link_quality
+from cf_overtake.hardware.trajectory import TrajectoryPiece, TrajectoryUploadError, pack_pieces
 
 __all__ = [
     "CflibLink",
@@ -90,6 +94,10 @@ logger = logging.getLogger(__name__)
 
 STOP_FLUSH_S = 0.1
 """Wait after the stop sequence before the link may close (s)."""
+
+TRAJECTORY_UPLOAD_TIMEOUT_S = 10.0
+"""Longest wait for a trajectory's memory write (s): cflib writes 24 bytes a packet and
+waits for each answer (4 pieces, 528 bytes: 22 round trips)."""
 
 
 class CflibLink(Link):
@@ -356,6 +364,37 @@ class CflibLink(Link):
         packet.set_header(CRTPPort.SUPERVISOR, SUPERVISOR_COMMAND_CHANNEL)
         packet.data = (EMERGENCY_STOP_WATCHDOG,)
         self._require_cf().send_packet(packet)
+
+    def upload_trajectory(self, trajectory_id: int, pieces: Sequence[TrajectoryPiece]) -> bool:
+        cf = self._require_cf()
+        pack_pieces(pieces)  # raises if they do not fit
+        memories = cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
+        if not memories:
+            return False
+        memory = memories[0]
+        memory.trajectory = [
+            Poly4D(
+                piece.duration_s,
+                *(Poly4D.Poly(list(map(float, axis))) for axis in piece.coefficients),
+                Poly4D.Poly([0.0] * 8),
+            )
+            for piece in pieces
+        ]
+        done, failed = threading.Event(), threading.Event()
+        memory.write_data(lambda *_: done.set(), lambda *_: (failed.set(), done.set()))
+        if not done.wait(TRAJECTORY_UPLOAD_TIMEOUT_S) or failed.is_set():
+            why = "refused by the drone" if failed.is_set() else "no answer"
+            raise TrajectoryUploadError(
+                f"{self.uri}: writing the {len(pieces)}-piece trajectory to its memory "
+                f"failed ({why} within {TRAJECTORY_UPLOAD_TIMEOUT_S:.0f} s): check the link"
+            )
+        cf.high_level_commander.define_trajectory(trajectory_id, 0, len(pieces))
+        return True
+
+    def start_trajectory(self, trajectory_id: int, time_scale: float = 1.0) -> None:
+        self._require_cf().high_level_commander.start_trajectory(
+            trajectory_id, time_scale, relative_position=False
+        )
 
     @property
     def link_lost(self) -> bool:

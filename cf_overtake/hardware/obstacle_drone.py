@@ -16,8 +16,14 @@ The obstacle drone's flight::
         the ego -> arm -> emergency-stop watchdog fed from then on (a lost link stops
         its motors within 1 s) -> take off (high-level commander) -> go to the path's
         start -> in place and steady for ``steady_s`` -> (the ego takes off; at the
-        hand-over) the path: one linear ``go_to`` over the scenario's constant-velocity
-        segment, then it hovers at the end -> land when the ego lands -> stop.
+        hand-over) the path: the scenario's constant-velocity segment, then a hover at
+        its end, as a trajectory uploaded to its memory in the pre-flight
+        (:func:`~cf_overtake.hardware.trajectory.obstacle_path_pieces`: the segment
+        with its two corners blended, started with ``start_trajectory``); a drone
+        without a trajectory memory flies the segment as one linear ``go_to`` (the
+        velocity steps as planned; logged as ``obstacle_path_commands``) -> land when
+        the ego lands -> stop. Go-tos fly what they fly exactly: to the path's start,
+        and holding where it is.
 
 Its faults (link lost, a stale or frozen estimate, its supervisor's limits, drifting
 more than ``max_tracking_error_m`` off its path, e.g. pushed, or landing early) are
@@ -48,6 +54,11 @@ from cf_overtake.hardware.flight_config import FlightConfig
 from cf_overtake.hardware.link import HighLevelCommander, Link, LinkError
 from cf_overtake.hardware.supervisor import SafetyAction, SafetySupervisor, Verdict
 from cf_overtake.hardware.telemetry import FlightLog
+from cf_overtake.hardware.trajectory import (
+    DEFAULT_BLEND_S,
+    TrajectoryCommander,
+    obstacle_path_pieces,
+)
 from cf_overtake.params import DEFAULT_FIRMWARE
 
 __all__ = [
@@ -206,6 +217,9 @@ class ObstacleConfig:
     :param watchdog_period_s: how often the emergency-stop watchdog is fed (s), from a
         thread of its own from the arming on (the ego's arming and checks block the
         flight's ticks for over a second).
+    :param path_by_trajectory: fly a moving path as an uploaded trajectory (False: one
+        linear ``go_to``, the velocity steps as planned).
+    :param blend_s: the uploaded path's corner blends (s).
     """
 
     takeoff_s: float = 2.5
@@ -225,6 +239,12 @@ class ObstacleConfig:
     stand_tolerance_m: float = 0.3
     min_apart_m: float = 0.3
     watchdog_period_s: float = 0.2
+    path_by_trajectory: bool = True
+    blend_s: float = DEFAULT_BLEND_S
+
+
+PATH_TRAJECTORY_ID = 1
+"""The id the obstacle's path is defined under in its high-level commander."""
 
 
 class ObstacleDrone(ObstacleSource):
@@ -273,6 +293,8 @@ class ObstacleDrone(ObstacleSource):
         self.on_path_start = on_path_start
         self.start = np.asarray(scenario.obstacle_start_m, dtype=float)
         self.end = np.asarray(scenario.obstacle_end_m, dtype=float)
+        self.path_commands = "none" if scenario.obstacle_duration_s <= 0 else "go_to"
+        """How its path is flown: ``trajectory``, ``go_to`` or ``none`` (static)."""
 
     # ------------------------------------------------------------------ measured
     def measured(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -320,6 +342,26 @@ class ObstacleDrone(ObstacleSource):
                 "needed): are both estimates from the same drone, or is one URI wrong?"
             )
         self.log.metadata["obstacle_stand_m"] = ",".join(f"{v:.4f}" for v in where)
+        self.upload_path()
+
+    def upload_path(self) -> None:
+        """Upload a moving path as a trajectory (see the module doc); a LinkError if the
+        write fails (the flight is refused), ``go_to`` if the drone has no memory for it."""
+        pieces = obstacle_path_pieces(self.scenario, self.config.blend_s)
+        if pieces and self.config.path_by_trajectory:
+            if not isinstance(self.link, TrajectoryCommander):
+                why = f"its link {type(self.link).__name__} cannot upload a trajectory"
+            else:
+                try:
+                    uploaded = self.link.upload_trajectory(PATH_TRAJECTORY_ID, pieces)
+                except LinkError as exc:
+                    raise type(exc)(f"obstacle drone: {exc}") from exc
+                why = "it reports no trajectory memory"
+                if uploaded:
+                    self.path_commands = "trajectory"
+            if self.path_commands != "trajectory":
+                logger.warning("obstacle drone: %s; its path is one linear go_to", why)
+        self.log.metadata["obstacle_path_commands"] = self.path_commands
 
     def take_off(self) -> None:
         arm(self.link, self.flight, self.log, on_request=self._armed)
@@ -400,7 +442,11 @@ class ObstacleDrone(ObstacleSource):
         super().start_path(now_s)
         duration = self.scenario.obstacle_duration_s
         if duration > 0 and self.phase == ObstaclePhase.HOLD:
-            self.commander.go_to(self.end, duration, linear=True)
+            if self.path_commands == "trajectory":
+                assert isinstance(self.link, TrajectoryCommander)  # checked when uploaded
+                self.link.start_trajectory(PATH_TRAJECTORY_ID)
+            else:
+                self.commander.go_to(self.end, duration, linear=True)
         if self.phase == ObstaclePhase.HOLD:
             self._enter(ObstaclePhase.PATH, now_s)
         if self.on_path_start is not None:
