@@ -37,6 +37,7 @@ from cf_overtake.hardware.virtual_cf.driver import (
     register_two_drones,
     running_world,
 )
+from cf_overtake.params import DEFAULT_FIRMWARE
 
 SCENARIO = make_scenario("seed")
 FAST = FlightConfig(settle_s=0.5, policy_timeout_s=8.0, arm_wait_s=0.5)
@@ -166,13 +167,16 @@ class FakeObstacleLink(Link):
         state[:3], state[3] = position, 1.0
         self.estimate = StateEstimate(state, 0.0, (1,))
         self.sent: list[tuple] = []
+        self.t = 0.0
 
     def open(self) -> None: ...
     def close(self) -> None: ...
     def now(self) -> float:
-        return 0.0
+        return self.t
 
-    def sleep_until(self, t_s: float) -> None: ...
+    def sleep_until(self, t_s: float) -> None:
+        self.t = max(self.t, t_s)
+
     def latest_estimate(self) -> StateEstimate:
         return self.estimate
 
@@ -236,6 +240,23 @@ def test_the_ego_lands_out_of_the_obstacle_drones_column() -> None:
     np.testing.assert_allclose(drone.landing_spot(elsewhere), elsewhere)  # clear already
 
 
+def test_an_ego_whose_link_is_lost_is_not_waited_for_in_the_column_of_its_way_down() -> None:
+    drone, link = _flying_obstacle((0.5, 0.5, 0.5))
+    ego = np.zeros(13)
+    ego[:3], ego[3], ego[7:9] = (0.3, 0.3, 0.65), 1.0, (0.15, 0.15)  # coming over it
+    a, b = drone.ego_fall_way(ego)
+    assert np.linalg.norm(b - a) > 0.4  # 2 s of its watchdog and the fall, at 0.21 m/s
+    drone.finish("link_lost", ego)
+    kind, goal, linear = link.sent[0]
+    assert kind == "go_to" and not linear and goal[2] == 0.5  # sideways, at its height
+    way = b - a
+    s = np.clip((np.array(goal[:2]) - a) @ way / (way @ way), 0.0, 1.0)
+    clearance = np.linalg.norm(np.array(goal[:2]) - (a + s * way))
+    assert clearance >= drone.config.clear_column_m - 1e-9
+    assert link.sent[1][0] == "land"  # then down, there
+    assert link.t >= DEFAULT_FIRMWARE.watchdog_lock_s  # after the ego's watchdog
+
+
 def test_without_an_obstacle_drone_the_policy_sees_the_planned_path_as_before() -> None:
     from cf_overtake.hardware.sim_link import SimLink, SimLinkConfig
 
@@ -264,3 +285,135 @@ def test_the_ego_lands_clear_of_where_a_moving_obstacle_may_come_down() -> None:
     nearest = np.array([min(max(spot[0], 0.5), way_end[0]), 0.5])
     assert np.linalg.norm(spot[:2] - nearest) >= drone.config.clear_column_m - 1e-9
     np.testing.assert_allclose(spot[:2], [0.75, 0.5 + drone.config.clear_column_m])
+
+
+# --------------------------------------------------------------------------- aborts, end to end
+# ``fly.py --sim --sim-obstacle-drone`` in process (``app.main``): a real SIGINT mid-flight,
+# and the ego's own link dropped mid-flight; both drones must end on the floor, motors off.
+
+
+@pytest.fixture
+def default_ctrl_c():
+    """Ctrl-C raises KeyboardInterrupt, as in a user's script, whatever the test runner's
+    process had set (a pytest-xdist worker may run with SIGINT ignored); restored after."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class MidFlight(GoToPolicy):
+    """:class:`GoToPolicy` that runs ``strike()`` once, at its ``after_ticks``-th call
+    (the policy's own thread), and remembers when (world time, s)."""
+
+    def __init__(self, strike, after_ticks: int) -> None:
+        super().__init__()
+        self.strike, self.after_ticks = strike, after_ticks
+        self.calls = 0
+        self.struck_at_s: float | None = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        if self.calls == self.after_ticks:
+            world = running_world(_URIS[-1])
+            self.struck_at_s = world.t if world is not None else None
+            self.strike()
+        return super().act(obs)
+
+
+def _fly_app(tmp_path: Path, policy_for) -> tuple[int, dict, MidFlight, str]:
+    """``app.main`` on ``--sim --sim-obstacle-drone --scenario seed``, the policy made by
+    ``policy_for(ego_uri)``: (exit code, JSON summary, the policy, the ego's URI)."""
+    import json
+    from unittest.mock import patch
+
+    from cf_overtake.hardware import app, fly_links
+    from cf_overtake.hardware.fly_args import FlyArgs
+
+    made: dict[str, object] = {}
+    real_pair = fly_links.virtual_pair
+
+    def virtual_pair(*args, **kwargs):
+        ego_link, obstacle_link, ego_uri = real_pair(*args, **kwargs)
+        _URIS.append(ego_uri)
+        made["policy"] = policy_for(ego_uri)
+        return ego_link, obstacle_link, ego_uri
+
+    summary_path = tmp_path / "summary.json"
+    args = FlyArgs(
+        sim=True,
+        sim_obstacle_drone=True,
+        scenario="seed",
+        live=False,
+        figures=False,
+        out_dir=str(tmp_path / "out"),
+        json_path=str(summary_path),
+    )
+    with (
+        patch.object(fly_links, "virtual_pair", side_effect=virtual_pair),
+        patch.object(app, "_load_policy", side_effect=lambda *a, **k: made["policy"]),
+    ):
+        code = app.main(args)
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    return code, summary, made["policy"], _URIS[-1]
+
+
+def _history(uri: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A virtual Crazyflie's recorded (t s, true position m, motors on)."""
+    from cf_overtake.hardware.virtual_cf.driver import running_firmware
+
+    firmware = running_firmware(uri)
+    assert firmware is not None
+    t, states, motors = zip(*firmware.history, strict=True)
+    return np.array(t), np.array(states)[:, :3], np.array(motors)
+
+
+def _assert_both_down_the_ego_first(ego_uri: str, struck_at_s: float) -> None:
+    world = running_world(ego_uri)
+    for role in (EGO, OBSTACLE):
+        drone = world.drone(role)
+        assert drone.true_state()[2] < 0.03 and not drone.motors_running, role
+    assert world.contact_steps == 0
+    t_ego, ego, _ = _history(ego_uri)
+    t_obs, obstacle, _ = _history(ego_uri.replace("-ego", "-obstacle"))
+    at = np.searchsorted(t_ego, struck_at_s)
+    apart = float(np.linalg.norm(ego[at] - obstacle[min(at, len(obstacle) - 1)]))
+    assert apart < ObstacleConfig().close_m  # close when struck: the ego goes down first
+    after = t_ego >= struck_at_s
+    ego_down_s = t_ego[after][np.argmax(ego[after, 2] < 0.05)]
+    hover_z = obstacle[np.searchsorted(t_obs, struck_at_s), 2]
+    until = t_obs <= ego_down_s
+    assert np.all(obstacle[until & (t_obs >= struck_at_s), 2] > hover_z - 0.05)  # held
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("default_ctrl_c")
+def test_ctrl_c_mid_flight_lands_both_the_ego_first_and_exits_130(tmp_path: Path) -> None:
+    import os
+    import signal
+
+    code, summary, policy, ego_uri = _fly_app(
+        tmp_path, lambda uri: MidFlight(lambda: os.kill(os.getpid(), signal.SIGINT), 60)
+    )
+    assert code == 130
+    assert summary["interrupted"] and summary["outcome"] == "landed", summary["reason"]
+    assert summary["obstacle_outcome"] == "landed"
+    _assert_both_down_the_ego_first(ego_uri, policy.struck_at_s)
+
+
+@pytest.mark.slow
+def test_the_egos_link_lost_mid_flight_lands_both_the_ego_first_and_exits_1(
+    tmp_path: Path,
+) -> None:
+    from cf_overtake.hardware.virtual_cf.driver import drop_link
+
+    code, summary, policy, ego_uri = _fly_app(
+        tmp_path, lambda uri: MidFlight(lambda: drop_link(uri), 60)
+    )
+    assert code == 1
+    assert summary["outcome"] == "link_lost" and not summary["reached_target"]
+    assert summary["obstacle_outcome"] == "landed"
+    _assert_both_down_the_ego_first(ego_uri, policy.struck_at_s)

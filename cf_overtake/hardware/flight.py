@@ -214,8 +214,7 @@ class _Flight:
         finally:
             self.send_stop()  # on every exit path once armed: stop, then notify
             try:
-                last = None if self.last_state is None else self.last_state[:3]
-                self.obstacle_source.finish(str(self.result.outcome), last)
+                self.obstacle_source.finish(str(self.result.outcome), self.last_state)
             finally:
                 self.finish()
         return self.result

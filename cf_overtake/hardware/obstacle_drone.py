@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cf_overtake import quaternion as quat
-from cf_overtake.envs.scenarios import Scenario
+from cf_overtake.envs.scenarios import FLIGHT_BOX_M, Scenario
 from cf_overtake.hardware.flight_checks import (
     arm,
     check_firmware_supervisor,
@@ -59,7 +59,7 @@ from cf_overtake.hardware.trajectory import (
     TrajectoryCommander,
     obstacle_path_pieces,
 )
-from cf_overtake.params import DEFAULT_FIRMWARE
+from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS
 
 __all__ = [
     "ObstacleView",
@@ -149,9 +149,10 @@ class ObstacleSource:
         the other drone's column if it is (nearly) above or below it."""
         return np.array(ego_position_m, dtype=float)
 
-    def finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
-        """The ego's flight loop has ended (``ego_outcome``, last known at
-        ``ego_position_m``): land it (if it flies) and stop it."""
+    def finish(self, ego_outcome: str, ego_state: np.ndarray | None) -> None:
+        """The ego's flight loop has ended (``ego_outcome``, its last state estimate
+        ``ego_state``: (13,) position m, quaternion, body velocity m/s, body rates):
+        land it (if it flies) and stop it."""
 
 
 class PlannedObstacle(ObstacleSource):
@@ -217,6 +218,9 @@ class ObstacleConfig:
     :param watchdog_period_s: how often the emergency-stop watchdog is fed (s), from a
         thread of its own from the arming on (the ego's arming and checks block the
         flight's ticks for over a second).
+    :param escape_speed_mps: how fast it moves out of the way of an ego whose link is
+        lost (m/s, mean over the go-to) ...
+    :param escape_min_s: ... in no less than this (s).
     :param path_by_trajectory: fly a moving path as an uploaded trajectory (False: one
         linear ``go_to``, the velocity steps as planned).
     :param blend_s: the uploaded path's corner blends (s).
@@ -239,6 +243,8 @@ class ObstacleConfig:
     stand_tolerance_m: float = 0.3
     min_apart_m: float = 0.3
     watchdog_period_s: float = 0.2
+    escape_speed_mps: float = 0.5
+    escape_min_s: float = 0.6
     path_by_trajectory: bool = True
     blend_s: float = DEFAULT_BLEND_S
 
@@ -484,9 +490,9 @@ class ObstacleDrone(ObstacleSource):
         else:
             self._land(now_s)
 
-    def finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
+    def finish(self, ego_outcome: str, ego_state: np.ndarray | None) -> None:
         try:
-            self._finish(ego_outcome, ego_position_m)
+            self._finish(ego_outcome, ego_state)
         except KeyboardInterrupt:
             self._stop_motors()
             raise
@@ -497,12 +503,14 @@ class ObstacleDrone(ObstacleSource):
                     self.outcome = self.outcome or "stopped"
                     self.reason = self.reason or "not landed in time: motors stopped"
 
-    def _finish(self, ego_outcome: str, ego_position_m: np.ndarray | None) -> None:
+    def _finish(self, ego_outcome: str, ego_state: np.ndarray | None) -> None:
         if self.phase not in _AIRBORNE and self.phase != ObstaclePhase.LANDING:
             return
         now = self.link.now()
-        if ego_outcome == "link_lost" and self.phase in _AIRBORNE and ego_position_m is not None:
-            self.on_ego_landing(now, ego_position_m)  # hold if close, else land now
+        if ego_outcome == "link_lost" and self.phase in _AIRBORNE and ego_state is not None:
+            moved = self._clear_of_falling_ego(now, ego_state)
+            if not moved:
+                self.on_ego_landing(now, ego_state[:3])  # hold if close, else land now
         if self.phase == ObstaclePhase.HOLD_FOR_EGO and ego_outcome == "link_lost":
             # The ego may still fly on its firmware's watchdog (level, then off at 2 s).
             self._wait(now + DEFAULT_FIRMWARE.watchdog_lock_s + 0.5)
@@ -512,6 +520,55 @@ class ObstacleDrone(ObstacleSource):
         while self.phase == ObstaclePhase.LANDING and self.link.now() < deadline:
             self.tick(self.link.now())
             self.link.sleep_until(self.link.now() + self.flight.control_dt_s)
+
+    def ego_fall_way(self, ego_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where an ego whose link is lost may come down: (from, to), horizontal (m).
+
+        Its firmware flies on without setpoints (the last one for ``watchdog_level_s``,
+        then level at that thrust) until ``watchdog_lock_s``, then stops the motors and
+        it falls: about its last velocity for that long plus the fall."""
+        ego = np.asarray(ego_state, dtype=float)
+        velocity = quat.rotation_matrix(ego[3:7]) @ ego[7:10]
+        height = max(float(ego[2]) - self.ground_z, 0.0)
+        fall_s = math.sqrt(2.0 * height / DEFAULT_PARAMS.gravity_mps2)
+        ahead_s = DEFAULT_FIRMWARE.watchdog_lock_s + fall_s
+        return ego[:2].copy(), ego[:2] + velocity[:2] * ahead_s
+
+    def _clear_of_falling_ego(self, now_s: float, ego_state: np.ndarray) -> bool:
+        """The ego's link is lost: move sideways out of the column of its way down
+        (:meth:`ego_fall_way`, ``clear_column_m``) and hold there until it is down;
+        False if already clear (nothing sent)."""
+        measured = self.measured()
+        here = (self.start if measured is None else measured[0]).copy()
+        a, b = self.ego_fall_way(ego_state)
+        way = b - a
+        s = float(np.clip((here[:2] - a) @ way / max(float(way @ way), 1e-12), 0.0, 1.0))
+        nearest = a + s * way
+        apart = here[:2] - nearest
+        distance = float(np.linalg.norm(apart))
+        clear = self.config.clear_column_m
+        if distance >= clear:
+            return False
+        if distance > 1e-6:
+            away = apart / distance
+        elif float(np.linalg.norm(way)) > 1e-6:
+            away = np.array([-way[1], way[0]]) / float(np.linalg.norm(way))
+        else:
+            away = np.array([1.0, 0.0])
+        (x_lo, x_hi), (y_lo, y_hi) = FLIGHT_BOX_M[:2]
+        goal = here.copy()
+        for side in (away, -away):  # straight away; across the way if that leaves the box
+            goal[:2] = nearest + clear * side
+            if x_lo <= goal[0] <= x_hi and y_lo <= goal[1] <= y_hi:
+                break
+        step = float(np.linalg.norm(goal - here))
+        duration = max(step / self.config.escape_speed_mps, self.config.escape_min_s)
+        logger.warning(
+            "obstacle drone: the ego's link is lost; moving %.2f m out of its way down", step
+        )
+        self.commander.go_to(goal, duration, linear=False)
+        self._enter(ObstaclePhase.HOLD_FOR_EGO, now_s)
+        return True
 
     def _wait(self, until_s: float) -> None:
         while self.link.now() < until_s and self.phase not in (ObstaclePhase.LOST,):
