@@ -69,7 +69,8 @@ class App:
         self.setpoint = _Setpoint.in_dll(self.lib, "cfo_host_setpoint")
         self.relaxed = ctypes.c_uint32.in_dll(self.lib, "cfo_host_relaxed")
         params, logs = (ctypes.c_void_p * 8)(), (ctypes.c_void_p * 8)()
-        assert self.lib.cfo_host_param_cfo(params) == 5 and self.lib.cfo_host_log_cfo(logs) == 4
+        assert self.lib.cfo_host_param_cfo(params, None, None) == 5
+        assert self.lib.cfo_host_log_cfo(logs, None, None) == 4
         self.target = ctypes.cast(params[0], ctypes.POINTER(ctypes.c_float * 3)).contents
         self.start_z = ctypes.c_float.from_address(params[3])
         self.start = ctypes.c_uint8.from_address(params[4])

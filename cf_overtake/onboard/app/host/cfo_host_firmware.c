@@ -20,8 +20,12 @@ static pthread_cond_t app_waiting = PTHREAD_COND_INITIALIZER;
 static pthread_t app_thread;
 static int started;
 static int waiting;
+static int stopping;
 static TickType_t tick_now;
 static TickType_t run_until;
+
+/* the tick the app waits for next (ms): Python runs it no earlier */
+TickType_t cfo_host_next_wake;
 
 /* what Python sets */
 float cfo_host_estimate[16]; /* x y z vx vy vz qw qx qy qz gyro x y z (deg/s) */
@@ -47,9 +51,14 @@ void vTaskDelayUntil(TickType_t *previous_wake, TickType_t increment)
 {
     pthread_mutex_lock(&lock);
     *previous_wake += increment;
+    cfo_host_next_wake = *previous_wake;
     while (*previous_wake > run_until) { /* wait for Python to allow more ticks */
         waiting = 1;
         pthread_cond_signal(&app_waiting);
+        if (stopping) { /* cfo_host_shutdown: the app's task ends here */
+            pthread_mutex_unlock(&lock);
+            pthread_exit(NULL);
+        }
         pthread_cond_wait(&wake_app, &lock);
     }
     waiting = 0;
@@ -152,4 +161,19 @@ TickType_t cfo_host_run(TickType_t until)
     }
     pthread_mutex_unlock(&lock);
     return tick_now;
+}
+
+/* End the app's thread (it leaves at its next wait) and join it; the library's state
+ * is spent: load a fresh copy for another run. */
+void cfo_host_shutdown(void)
+{
+    int joinable;
+    pthread_mutex_lock(&lock);
+    stopping = 1;
+    joinable = started;
+    pthread_cond_signal(&wake_app);
+    pthread_mutex_unlock(&lock);
+    if (joinable) {
+        pthread_join(app_thread, NULL);
+    }
 }

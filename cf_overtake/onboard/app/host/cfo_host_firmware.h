@@ -57,14 +57,18 @@ float logGetFloat(logVarId_t varid);
 #define LOG_UINT8 0
 #define LOG_UINT16 1
 #define LOG_UINT32 2
-/* the groups become functions listing their variables' addresses, in order */
+/* the groups become functions listing their variables (address, name, type code), in
+ * order; names and types may be NULL */
 #define PARAM_GROUP_START(NAME) \
-    int cfo_host_param_##NAME(void **out) { int n = 0;
-#define PARAM_ADD(TYPE, NAME, ADDRESS) out[n++] = (void *)(ADDRESS);
+    int cfo_host_param_##NAME(void **out, const char **names, int *types) { int n = 0;
+#define PARAM_ADD(TYPE, NAME, ADDRESS) \
+    if (names) { names[n] = #NAME; } \
+    if (types) { types[n] = (TYPE); } \
+    out[n++] = (void *)(ADDRESS);
 #define PARAM_GROUP_STOP(NAME) return n; }
 #define LOG_GROUP_START(NAME) \
-    int cfo_host_log_##NAME(void **out) { int n = 0;
-#define LOG_ADD(TYPE, NAME, ADDRESS) out[n++] = (void *)(ADDRESS);
+    int cfo_host_log_##NAME(void **out, const char **names, int *types) { int n = 0;
+#define LOG_ADD(TYPE, NAME, ADDRESS) PARAM_ADD(TYPE, NAME, ADDRESS)
 #define LOG_GROUP_STOP(NAME) return n; }
 
 /* debug, clock */
@@ -72,5 +76,10 @@ float logGetFloat(logVarId_t varid);
 uint64_t usecTimestamp(void);
 
 void appMain(void);
+
+/* the test double's own controls (cfo_host_firmware.c) */
+TickType_t cfo_host_run(TickType_t until);
+int cfo_host_push_packet(const void *data, size_t length);
+void cfo_host_shutdown(void);
 
 #endif /* CFO_HOST_FIRMWARE_H */
