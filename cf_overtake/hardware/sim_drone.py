@@ -57,6 +57,7 @@ __all__ = [
     "DroneBody",
     "SimFirmware",
     "SimDrone",
+    "AppSetpoint",
     "SimulationUnstableError",
     "PRIORITY_HIGH_LEVEL",
     "PRIORITY_CRTP",
@@ -93,6 +94,25 @@ POSITION_CONTROL_PERIOD_S = 0.01
 """The onboard position controller's period under the high-level commander (s)."""
 
 
+@dataclass(frozen=True)
+class AppSetpoint:
+    """A setpoint an on-board app gives the commander (``commanderSetSetpoint`` at
+    ``COMMANDER_PRIORITY_CRTP``), as :class:`SimFirmware` flies it.
+
+    :param position_m: hold this position (world, m) with the onboard position
+        controller, yaw rate 0; None: the attitude setpoint ``attitude``.
+    :param attitude: roll, pitch (deg), yaw rate (deg/s) and thrust command in cflib's
+        ``send_setpoint`` sense; not thrust-locked (the lock is the radio's RPYT decoder's).
+    """
+
+    position_m: tuple[float, float, float] | None = None
+    attitude: AttitudeSetpoint | None = None
+
+    def __post_init__(self) -> None:
+        if (self.position_m is None) == (self.attitude is None):
+            raise ValueError("an app setpoint is a position or an attitude, one of them")
+
+
 class SimFirmware:
     """The parts of the firmware between the radio and the attitude controller.
 
@@ -102,7 +122,8 @@ class SimFirmware:
     :class:`~cf_overtake.hardware.conversions.AttitudeSetpoint` (cflib's arguments), or
     a high-level command ``("takeoff", height_m, duration_s)``, ``("land", height_m,
     duration_s)``, ``("go_to", (x, y, z) m, duration_s, relative, linear)``,
-    ``("hl_stop",)``.
+    ``("hl_stop",)``; from an on-board app (:mod:`~cf_overtake.hardware.virtual_cf`):
+    an :class:`AppSetpoint`, ``"relax"`` (``commanderRelaxPriority``: the app lets go).
 
     :param params: the nominal parameters, of the onboard position controller.
     """
@@ -127,6 +148,8 @@ class SimFirmware:
         self._high_level_command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
         self.watchdog_fed_s: float | None = None
         """When the host last fed the emergency-stop watchdog (s); None: never (off)."""
+        self.position_goal_m: np.ndarray | None = None
+        """An on-board app's position setpoint (world, m) the commander flies; None: none."""
 
     def receive(self, t_s: float, message: object) -> None:
         """Act on one message from the host at firmware time t_s (s)."""
@@ -138,6 +161,7 @@ class SimFirmware:
             case "stop":
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.streaming = False
+                self.position_goal_m = None
                 self._take_priority()
             case "notify":
                 # The low-level setpoint loses its priority: nothing commands the motors
@@ -145,7 +169,18 @@ class SimFirmware:
                 self.command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
                 self.thrust_locked = True
                 self.streaming = False
+                self.position_goal_m = None
                 self.priority = PRIORITY_HIGH_LEVEL
+            case "relax":  # the on-board app lets go (its last setpoint stopped the motors)
+                self.streaming = False
+                self.position_goal_m = None
+                self.priority = PRIORITY_HIGH_LEVEL
+            case AppSetpoint(position_m=None, attitude=AttitudeSetpoint() as setpoint):
+                roll, pitch, yaw_rate, thrust = setpoint_to_attitude(setpoint, self.firmware)
+                self.command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
+                self._app_streams(t_s, None)
+            case AppSetpoint(position_m=goal) if goal is not None:
+                self._app_streams(t_s, np.asarray(goal, dtype=float))
             case AttitudeSetpoint() as setpoint:
                 if setpoint.thrust == 0:
                     self.thrust_locked = False
@@ -155,6 +190,7 @@ class SimFirmware:
                 self.command = AttitudeCommand(roll, pitch, yaw_rate, thrust)
                 self.last_setpoint_s = t_s
                 self.streaming = True
+                self.position_goal_m = None
                 self._take_priority()
             case ("takeoff", height_m, duration_s) if not self.shutdown:
                 self.high_level.takeoff(t_s, float(height_m), float(duration_s))
@@ -166,6 +202,16 @@ class SimFirmware:
                 self.high_level.stop()
             case "watchdog":
                 self.watchdog_fed_s = t_s
+
+    def _app_streams(self, t_s: float, goal_m: np.ndarray | None) -> None:
+        """An app's setpoint arrived (the commander's watchdog counts it like the radio's)."""
+        if goal_m is not None and self.position_goal_m is None:  # position control resumes:
+            self._position_controller.reset()  # no integral or prediction from before
+            self._next_position_control_s = -math.inf
+        self.position_goal_m = goal_m
+        self.last_setpoint_s = t_s
+        self.streaming = True
+        self._take_priority()
 
     def _take_priority(self) -> None:
         """A low-level setpoint wins over the high-level commander and stops its planner."""
@@ -194,18 +240,32 @@ class SimFirmware:
             return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
         if self.priority == PRIORITY_HIGH_LEVEL and state is not None:
             return self._high_level_setpoint(t_s, state)
+        if self.position_goal_m is not None and state is not None:
+            goal = self.position_goal_m
+            zero = np.zeros(3)
+            self.command = self._position_setpoint(t_s, state, lambda: (goal, zero, zero))
         return self.command
 
     def _high_level_setpoint(
         self, t_s: float, state: np.ndarray | Callable[[], np.ndarray]
     ) -> AttitudeCommand:
         """The position controller on the planner's goal, at its own rate (held between)."""
+        return self._position_setpoint(t_s, state, lambda: self.high_level.goal(t_s))
+
+    def _position_setpoint(
+        self,
+        t_s: float,
+        state: np.ndarray | Callable[[], np.ndarray],
+        goal_now: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray] | None],
+    ) -> AttitudeCommand:
+        """The position controller on ``goal_now()`` (position m, velocity m/s,
+        acceleration m/s^2; None: motors off), at its own rate (held between)."""
         if t_s + 1e-9 < self._next_position_control_s:
             return self._high_level_command
         if callable(state):
             state = state()
         self._next_position_control_s = t_s + POSITION_CONTROL_PERIOD_S
-        goal = self.high_level.goal(t_s)
+        goal = goal_now()
         if goal is None:  # stopped: the motors off
             self._position_controller.reset()
             self._high_level_command = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
@@ -394,11 +454,16 @@ class SimDrone:
         load = max(self.thrust_n(), 0.0) / self.params.weight_n
         return cfg.vbat_v - cfg.battery_sag_at_hover_v * load**1.5
 
-    def estimate_packet(self) -> dict[str, int]:
-        """The estimator's ``stateEstimateZ`` integers now (true state + noise)."""
+    def estimate_state(self) -> np.ndarray:
+        """The estimator's output now (13,): the true state plus its noise (the model
+        state's layout: body velocity, body rates)."""
         zero = np.zeros(3)
         noisy, _, _ = self.config.estimator_noise.apply(self.true_state(), zero, zero, self.rng)
-        return encode_state_estimate(noisy)
+        return noisy
+
+    def estimate_packet(self) -> dict[str, int]:
+        """The estimator's ``stateEstimateZ`` integers now (true state + noise)."""
+        return encode_state_estimate(self.estimate_state())
 
     # ------------------------------------------------------------------ physics
     def step(self) -> None:

@@ -66,6 +66,12 @@ logger = logging.getLogger(__name__)
 URI_SCHEME = "sim://"
 _URI = re.compile(r"^sim://([A-Za-z0-9_.-]+)$")
 
+FLY_ON_AFTER_CLOSE_S = 30.0
+"""Closing the link (the host's ``close_link``, or cflib's after a lost link) ends the
+radio, not the drone: a drone of its own world flies on (its firmware, its on-board
+app, its watchdog) until it rests on the floor with the motors off, for at most this
+long of firmware time (s), then its simulation ends."""
+
 
 @dataclass(frozen=True)
 class VirtualRadio:
@@ -126,6 +132,9 @@ class VirtualCrazyflieConfig:
     :param seed: of the noise and the radio's draws.
     :param slot: the drone is one of a two-drone world (its drone, scenario, parameters
         and noise seed are the world's, not ``drone``, ``scenario`` ...); None: its own.
+    :param onboard_app: the on-board app's host build
+        (:func:`cf_overtake.onboard.host_app.app_library`): the firmware runs it as its
+        app (a fresh copy per connection); None: no app.
     """
 
     scenario: Scenario
@@ -137,6 +146,7 @@ class VirtualCrazyflieConfig:
     firmware: FirmwareParams = DEFAULT_FIRMWARE
     seed: int = 0
     slot: WorldSlot | None = None
+    onboard_app: str | None = None
 
 
 _registry: dict[str, VirtualCrazyflieConfig] = {}
@@ -244,6 +254,11 @@ class VirtualCrazyflieDriver(CRTPDriver):
         self._link_error_sent = False
         self.dropped = False
         """Every packet lost from now on (:func:`drop_link`)."""
+        self.firmware: VirtualFirmware | None = None
+        """The firmware since :meth:`connect`."""
+        self._radio_closed = threading.Event()
+        self._own_world = False
+        """The drone is alone in its world (it flies on after the radio closes)."""
 
     # ------------------------------------------------------------------ cflib API
     def connect(self, uri: str, radio_link_statistics_callback: Any, link_error_callback: Any):
@@ -256,21 +271,27 @@ class VirtualCrazyflieDriver(CRTPDriver):
         cfg = _registry[name]
         self.uri = uri
         self.config = cfg
+        self._own_world = cfg.slot is None
         self._statistics_cb = radio_link_statistics_callback
         self._error_cb = link_error_callback
         self._rng = np.random.default_rng(cfg.seed + 7919)
         options = cfg.firmware_options
         if cfg.faults.freeze_estimator_at_s is not None:
             options = FirmwareOptions(options.silent_params, cfg.faults.freeze_estimator_at_s)
+        app = None
+        if cfg.onboard_app is not None:
+            from cf_overtake.onboard.host_app import HostApp
+
+            app = HostApp(cfg.onboard_app)
         if cfg.slot is None:
             drone = SimDrone(
                 cfg.scenario, cfg.drone, cfg.params, cfg.firmware, np.random.default_rng(cfg.seed)
             )
-            self.firmware = VirtualFirmware(drone, options)
+            self.firmware = VirtualFirmware(drone, options, app=app)
             self._t0 = time.monotonic()
         else:
             world, self._t0 = _world(cfg.slot)
-            self.firmware = VirtualFirmware(world.drone(cfg.slot.role), options, world)
+            self.firmware = VirtualFirmware(world.drone(cfg.slot.role), options, world, app)
             world.listen(cfg.slot.role, self.firmware.on_step)
         _running[name] = self.firmware
         _drivers[name] = self
@@ -316,9 +337,18 @@ class VirtualCrazyflieDriver(CRTPDriver):
         return [[URI_SCHEME + name, ""] for name in _registry]
 
     def close(self) -> None:
+        """The radio ends; a drone in its own world flies on until it rests
+        (:data:`FLY_ON_AFTER_CLOSE_S`), a drone of a shared world stops with it."""
+        self._radio_closed.set()
+        with self._arrived:
+            self._arrived.notify_all()
+        if self._own_world and self._thread is not None and self._thread.is_alive():
+            return  # the simulation thread ends itself once the drone rests
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(1.0)
+        if self.firmware is not None and (self._thread is None or not self._thread.is_alive()):
+            self.firmware.close()  # the app's task ends once the firmware no longer runs
 
     # ------------------------------------------------------------------ the radio
     def now(self) -> float:
@@ -362,9 +392,30 @@ class VirtualCrazyflieDriver(CRTPDriver):
                 heapq.heappush(self._downlink, (arrives, next(self._order), packet))
                 self._arrived.notify_all()
 
+    def _fly_on(self) -> None:
+        """After the radio closed: the firmware alone until the drone rests (or
+        :data:`FLY_ON_AFTER_CLOSE_S`), in real time; then its app ends."""
+        firmware = self.firmware
+        assert firmware is not None
+        end_s = self.now() + FLY_ON_AFTER_CLOSE_S
+        try:
+            while not self._stop.is_set() and self.now() < end_s:
+                with firmware.lock:
+                    firmware.advance_to(self.now())
+                    if firmware.at_rest():
+                        break
+                time.sleep(0.002)
+        except Exception:  # a diverged simulation: it stands still from then on
+            logger.exception("virtual Crazyflie failed after its link closed")
+        finally:
+            firmware.close()
+
     def _run(self) -> None:
         next_quality = 0.0
         while not self._stop.is_set():
+            if self._radio_closed.is_set():
+                self._fly_on()
+                return
             t = self.now()
             due: list[Packet] = []
             with self._lock:
@@ -378,6 +429,7 @@ class VirtualCrazyflieDriver(CRTPDriver):
                 logger.exception("virtual Crazyflie failed")
                 if self._error_cb is not None:
                     self._error_cb("virtual Crazyflie failed (see the log)")
+                self.firmware.close()
                 return
             if t >= next_quality and self._statistics_cb is not None:
                 next_quality = t + self.config.radio.quality_period_s

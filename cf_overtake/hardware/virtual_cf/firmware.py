@@ -12,6 +12,7 @@ port         channel   what
 LINKCTRL 15  0 echo    the same bytes back (cflib's latency ping)
              1 source  "Bitcraze Crazyflie" (cflib then asks for the protocol version)
 PLATFORM 13  1 version [0] -> [0, protocol version 12]
+             2 app     app-channel packets to the on-board app (with one; no answer)
 MEM 4        0 info    [1] -> [1, 0]: no memories
 PARAM 2      0 TOC     v2 info / items (type byte, read-only flag 0x40)
              1 read    [id] -> [id, 0, value]
@@ -33,6 +34,14 @@ SUPERVISOR 9 0 info    [0x0C] -> [0x8C, bitfield uint16 LE]
 The drone behind it is a :class:`~cf_overtake.hardware.sim_drone.SimDrone` (the
 project's MuJoCo model, onboard attitude loop, commander with thrust lock and watchdog,
 supervisor), stepped to the firmware's clock by :meth:`VirtualFirmware.advance_to`.
+
+**An on-board app** (``app``: a :class:`~cf_overtake.onboard.host_app.HostApp`, the C of
+``cf_overtake/onboard/app`` built for this machine): its parameters and log variables
+join the TOCs (group ``cfo``), the app channel's packets go to it, and at every tick its
+task is due (the FreeRTOS tick, 1 ms of firmware time) it runs with the drone's own
+estimate (``stateEstimate.*``: the true state plus the estimator's noise, frozen with a
+frozen estimator; ``gyro.*`` in deg/s); the setpoints it gives the commander fly the
+drone (:class:`~cf_overtake.hardware.sim_drone.AppSetpoint`).
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ import numpy as np
 
 from cf_overtake import quaternion as quat
 from cf_overtake.hardware.conversions import STATE_ESTIMATE_VARIABLES, AttitudeSetpoint
-from cf_overtake.hardware.sim_drone import SimDrone
+from cf_overtake.hardware.sim_drone import AppSetpoint, SimDrone
 from cf_overtake.hardware.sim_high_level import HL_COMMAND
 from cf_overtake.hardware.virtual_cf.toc import LogVariable, Parameter, Toc, log_format
 
@@ -76,6 +85,10 @@ class Port:
     SUPERVISOR = 9
     PLATFORM = 13
     LINKCTRL = 15
+
+
+APP_CHANNEL = 2
+"""The platform port's app channel (``platformservice.c``; cflib's ``APP_CHANNEL``)."""
 
 
 Packet = tuple[int, int, bytes]
@@ -118,12 +131,20 @@ class VirtualFirmware:
     :param options: failures to emulate.
     :param world: the world the drone shares with another one (it steps them both:
         :class:`~cf_overtake.hardware.two_drone_world.TwoDroneWorld`); None: its own.
+    :param app: the on-board app (a :class:`~cf_overtake.onboard.host_app.HostApp`,
+        started; :meth:`close` ends it); None: none.
     """
 
     def __init__(
-        self, drone: SimDrone, options: FirmwareOptions | None = None, world: Any = None
+        self,
+        drone: SimDrone,
+        options: FirmwareOptions | None = None,
+        world: Any = None,
+        app: Any = None,
     ) -> None:
         self.drone = drone
+        self.app = app
+        self._app_estimate: tuple[np.ndarray, ...] | None = None
         self.world = world
         self.lock = world.lock if world is not None else threading.RLock()
         self._outbox: list[Packet] = []
@@ -152,6 +173,15 @@ class VirtualFirmware:
             Parameter("pm.criticalLowVoltage", "float", self.drone.firmware.vbat_critical_v),
             Parameter("firmware.revision0", "uint32_t", 0x2A18FC29, read_only=True),
             Parameter("firmware.modified", "uint8_t", 0, read_only=True),
+            *self._app_params(),
+        ]
+
+    def _app_params(self) -> list[Parameter]:
+        if self.app is None:
+            return []
+        return [
+            Parameter(v.name, v.ctype, v.read(), on_write=v.write, read=v.read)
+            for v in self.app.params.values()
         ]
 
     def _make_log_variables(self) -> list[LogVariable]:
@@ -175,6 +205,10 @@ class VirtualFirmware:
             LogVariable("pm.vbat", "float", self.drone.battery_v),
             LogVariable("pm.state", "int8_t", lambda: 0.0),
             LogVariable("supervisor.info", "uint16_t", lambda: self.drone.supervisor_bitfield()),
+            *(
+                LogVariable(v.name, v.ctype, v.read)
+                for v in (self.app.logs.values() if self.app is not None else ())
+            ),
         ]
 
     def param(self, name: str) -> Parameter:
@@ -210,7 +244,10 @@ class VirtualFirmware:
         return out
 
     def on_step(self, t: float) -> None:
-        """After each physics step at time t (s): the history, the log packets due."""
+        """After each physics step at time t (s): the on-board app if its task is due,
+        the history, the log packets due."""
+        if self.app is not None:
+            self._run_app(t)
         if t + 1e-9 >= self._next_history_s:
             self._next_history_s += 0.02
             self.history.append((t, self.drone.true_state(), self.drone.fw.motors_enabled))
@@ -218,6 +255,45 @@ class VirtualFirmware:
             if block.running and t + 1e-9 >= block.next_s:
                 block.next_s += block.period_s
                 self._outbox.append(self._log_data(block_id, block, t))
+
+    def _run_app(self, t: float) -> None:
+        """The app's task, if it is due by tick ``t`` (s): the estimate it reads, then its
+        setpoint to the commander."""
+        tick_ms = int(round(t * 1e3))
+        if tick_ms < self.app.next_wake_ms:
+            return
+        self.app.set_estimate(*self._onboard_estimate(t))
+        setpoint = self.app.run(tick_ms)
+        if setpoint is None:
+            return
+        if setpoint.position_m is not None:
+            message = AppSetpoint(position_m=setpoint.position_m)
+        else:  # the firmware's setpoint_t back to send_setpoint's sense (crtp_commander_rpyt)
+            thrust = int(round(setpoint.thrust))
+            attitude = AttitudeSetpoint(
+                setpoint.roll_deg, -setpoint.pitch_deg, -setpoint.yaw_rate_dps, thrust
+            )
+            message = AppSetpoint(attitude=attitude)
+        self.drone.fw.receive(t, message)
+        if setpoint.relaxed:
+            self.drone.fw.receive(t, "relax")
+
+    def _onboard_estimate(self, t: float) -> tuple[np.ndarray, ...]:
+        """What the app reads: position (m), world velocity (m/s), quaternion (w first),
+        body rates (deg/s) of the estimator's output (frozen from ``freeze_estimator_at_s``)."""
+        freeze = self.options.freeze_estimator_at_s
+        if self._app_estimate is not None and freeze is not None and t >= freeze:
+            return self._app_estimate
+        s = self.drone.estimate_state()
+        q = quat.normalize(s[3:7])
+        v_world = quat.rotation_matrix(q) @ s[7:10]
+        self._app_estimate = (s[0:3], v_world, q, np.degrees(s[10:13]))
+        return self._app_estimate
+
+    def close(self) -> None:
+        """End the on-board app's task (the firmware no longer runs)."""
+        if self.app is not None:
+            self.app.close()
 
     def _log_data(self, block_id: int, block: _Block, t_s: float) -> Packet:
         timestamp = int(round(t_s * 1e3)) & 0xFFFFFF
@@ -243,6 +319,9 @@ class VirtualFirmware:
                 return self._linkctrl(channel, data)
             case Port.PLATFORM if channel == 1 and data[:1] == b"\x00":
                 return [(Port.PLATFORM, 1, bytes([0, PROTOCOL_VERSION]))]
+            case Port.PLATFORM if channel == APP_CHANNEL and self.app is not None:
+                self.app.push_packet(data)
+                return []
             case Port.MEM if channel == 0 and data[:1] == b"\x01":
                 return [(Port.MEM, 0, bytes([1, 0]))]
             case Port.PARAM:
@@ -402,6 +481,14 @@ class VirtualFirmware:
     def true_state(self) -> np.ndarray:
         """The drone's true state (13,)."""
         return self.drone.true_state()
+
+    def at_rest(self) -> bool:
+        """On the floor (within 1 mm), still (< 1 cm/s), motors not spinning."""
+        with self.lock:
+            state = self.drone.true_state()
+            on_floor = state[2] <= self.drone.ground_z + 1e-3
+            still = float(np.linalg.norm(state[7:10])) < 0.01
+            return bool(on_floor and still and not self.drone.motors_running)
 
     def running_blocks(self) -> Iterable[int]:
         """Ids of the log blocks that are logging."""

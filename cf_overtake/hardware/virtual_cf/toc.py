@@ -75,13 +75,16 @@ class LogVariable:
 
 @dataclass
 class Parameter:
-    """One parameter: ``group.name``, type, value; ``on_write`` sees every write."""
+    """One parameter: ``group.name``, type, value; ``on_write`` sees every write;
+    ``read`` (if given) is where the value lives (an on-board app's variable, which the
+    app may change itself), else ``value``."""
 
     name: str
     ctype: str
     value: float
     read_only: bool = False
     on_write: Callable[[float], None] | None = None
+    read: Callable[[], float] | None = None
 
     @property
     def type_byte(self) -> int:
@@ -95,7 +98,8 @@ class Parameter:
 
     def pack(self) -> bytes:
         """The value as the firmware sends it."""
-        value = self.value if self.ctype == "float" else int(self.value)
+        now = self.value if self.read is None else self.read()
+        value = now if self.ctype == "float" else int(now)
         return struct.pack(self.format, value)
 
     def unpack(self, data: bytes) -> float:
