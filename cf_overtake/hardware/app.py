@@ -5,7 +5,10 @@
   :func:`~cf_overtake.hardware.flight.fly`; the flight log (NPZ + CSV), a figure and a
   JSON summary go to ``out_dir``;
 - a fault-injection campaign in simulation (``--faults``): every fault over a batch of
-  seeds, a summary table and ``--json``.
+  seeds, a summary table and ``--json``;
+- an on-board flight (``--onboard``): the student's C flies on the (virtual or flashed)
+  Crazyflie, the host sends the target and the obstacle
+  (:func:`~cf_overtake.onboard.flight.fly_onboard`), with the same log, figure and summary.
 
 The link is opened before the policy is loaded, so a missing radio is reported at once.
 Errors are raised as :class:`~cf_overtake.hardware.link.LinkError` (or ``ValueError``
@@ -45,6 +48,7 @@ from cf_overtake.hardware.sim_link import SimLink
 from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
 from cf_overtake.hardware.telemetry import FlightLog, LiveView, plot_flight
 from cf_overtake.jsonio import dumps, write_json
+from cf_overtake.onboard.host import OnboardBuildError
 
 __all__ = [
     "FlyArgs",
@@ -153,6 +157,8 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     :raises FlightInterrupted: on Ctrl-C (the log saved first).
     """
     check_args(args)
+    if args.onboard:
+        return run_onboard_flight(args)
     scenario = make_scenario(args.scenario, _rng(args.seed))
     config = _flight_config(args)
     link, obstacle_link = _make_link(args, scenario)
@@ -203,13 +209,25 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
         **result.summary(),
         "links": radio,
     }
+    _write_outputs(args, result, summary, saved, scenario.name)
+    return result, summary
+
+
+def _write_outputs(
+    args: FlyArgs,
+    result: FlightResult,
+    summary: dict[str, Any],
+    saved: dict[str, str],
+    scenario_name: str,
+) -> None:
+    """``summary.json`` and the figure into ``--out`` (if given), ``--json``."""
     if args.out_dir is not None:
         out = Path(args.out_dir)
         summary["files"] = {**saved, "summary": str(out / "summary.json")}
         with _NoInterrupts():  # before the figure: a Ctrl-C while it is drawn loses nothing
             write_json(out / "summary.json", summary)
         if args.figures and len(result.log):
-            title = f"{args.policy} / {scenario.name}: {result.outcome} ({result.reason})"
+            title = f"{args.policy} / {scenario_name}: {result.outcome} ({result.reason})"
             try:
                 figure = plot_flight(result.log, out / "flight.png", title)
             except KeyboardInterrupt:
@@ -221,6 +239,69 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
             with _NoInterrupts():
                 write_json(out / "summary.json", summary)
     _write_json(summary, args.json_path)
+
+
+def run_onboard_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
+    """One ``--onboard`` flight: the app flies, the host sends target and obstacle
+    (:mod:`cf_overtake.onboard.flight`); the log, figure and summary as :func:`run_flight`'s,
+    plus the touchdown speed of the simulated drone (m/s, from its physics).
+
+    :raises FlightInterrupted: on Ctrl-C (the log saved first).
+    """
+    from cf_overtake.hardware.link import NoRadioError
+    from cf_overtake.onboard.connect import onboard_connection
+    from cf_overtake.onboard.flight import FLASH_HINT, AppLink, fly_onboard
+
+    scenario = make_scenario(args.scenario, _rng(args.seed))
+    config = replace(_flight_config(args), control=str(ControlMode.ATTITUDE))
+    connection = onboard_connection(args, scenario)
+    live = LiveView(enabled=args.live)
+    log = FlightLog()
+    start = time.monotonic()
+    saved: dict[str, str] = {}
+    try:
+        try:
+            connection.link.open()
+        except NoRadioError as exc:
+            raise NoRadioError(f"{exc} (--onboard on a real Crazyflie: {FLASH_HINT})") from None
+        try:
+            opened_s = time.monotonic()
+            app = AppLink(connection.link, connection.crazyflie, args.param_timeout_s)
+            result = fly_onboard(app, scenario, config, live=live, log=log,
+                                 wait_down=connection.wait_down)  # fmt: skip
+            radio = {"ego": _link_figures(connection.link, opened_s)}
+        finally:
+            connection.link.close()
+        diverged = _virtual_divergence(connection.link)
+        if diverged:
+            result.outcome, result.reason = Outcome.SIM_UNSTABLE, diverged
+    except KeyboardInterrupt:
+        live.close()
+        log.metadata["interrupted"] = 1
+        saved = _save_log(log, args.out_dir)
+        raise FlightInterrupted(Path(saved["npz"]) if saved else None) from None
+    finally:
+        if not saved and len(log):
+            saved = _save_log(log, args.out_dir)
+    touchdown = connection.touchdown_speed_mps
+    summary = {
+        "mode": "sim" if args.sim else "radio",
+        "obstacle": "planned",
+        "onboard": True,
+        "uri": connection.link.uri,
+        "student": None if connection.student is None else str(connection.student),
+        "fast": False,
+        "policy": args.policy,
+        "control": config.control,
+        "scenario": scenario.name,
+        "seed": args.seed,
+        "wall_time_s": time.monotonic() - start,
+        **result.summary(),
+        "touchdown_speed_mps": None if touchdown is None else touchdown(),
+        "app_phases": log.metadata.get("app_phases", ""),
+        "links": radio,
+    }
+    _write_outputs(args, result, summary, saved, scenario.name)
     return result, summary
 
 
@@ -324,7 +405,7 @@ def main(args: FlyArgs) -> int:
     except LinkError as exc:
         print(f"fly.py: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, FileNotFoundError, PolicyLoadError) as exc:
+    except (ValueError, FileNotFoundError, PolicyLoadError, OnboardBuildError) as exc:
         print(f"fly.py: {exc}", file=sys.stderr)
         return 2
     except FlightInterrupted as stop:

@@ -185,6 +185,12 @@ class FlyArgs:
     :param sim_obstacle_drone: virtual Crazyflie: the obstacle is a second virtual
         Crazyflie in the same MuJoCo world (its own link, a rigid body that can be hit,
         downwash on), flown as --obstacle-uri flies a real one.
+    :param onboard: the policy flies ON the Crazyflie: the student's C, the firmware app
+        of cf_overtake/onboard/app, from the drone's own estimate; the host sends only the
+        target (parameters) and the obstacle (app channel), and the app holds and lands
+        on its own when they stop. With --sim the virtual Crazyflie runs that C (built
+        here with gcc); on a real one the app must be flashed (docs/onboard.md). --policy
+        nn = agents/onboard/student_attitude.zip, or a student zip (attitude mode).
     :param trust_pickled_student: also load SB3 student zips without cf-overtake's JSON
         description, with PPO.load: this RUNS CODE stored in the file (only for files
         you trust; docs/student.md §7).
@@ -230,6 +236,7 @@ class FlyArgs:
         (), "--sim-silent-param", sim=True, repeat=True, metavar="NAME"
     )
     sim_obstacle_drone: bool = _option(False, sim=True)
+    onboard: bool = False
     trust_pickled_student: bool = False
 
     @property
@@ -309,6 +316,38 @@ def _check_fault_kinds(args: FlyArgs) -> None:
         )
 
 
+def _check_onboard(args: FlyArgs) -> None:
+    """``--onboard``: a student on the virtual or a flashed Crazyflie, one drone, flown
+    through cflib (one line naming what to change)."""
+    if not args.onboard:
+        return
+    if args.policy == "mpc" or str(args.policy).endswith(".toml"):
+        raise ValueError(
+            "--onboard flies the distilled student on the Crazyflie (the MPC does not fit "
+            "on board): use --policy nn (agents/onboard/student_attitude.zip) or a student zip"
+        )
+    if args.control not in (None, "attitude"):
+        raise ValueError(
+            "--onboard flies an attitude-mode student (send_setpoint's roll, pitch, yaw "
+            f"rate and thrust from the app): use --control attitude, not {args.control}"
+        )
+    refused = (
+        (args.fast, "--fast (the app runs in the virtual Crazyflie behind cflib, in real "
+                    "time: drop --fast)"),
+        (args.dry_run, "--dry-run (the app flies itself once started: nothing to print "
+                       "instead of flying)"),
+        (args.obstacle_uri is not None or args.sim_obstacle_drone,
+         "an obstacle drone (the host sends the scenario's planned obstacle; drop "
+         "--obstacle-uri / --sim-obstacle-drone)"),
+        (bool(args.faults), "--faults (the fault campaign flies the host's policy on the "
+                            "fast simulated link; fly one --onboard flight with "
+                            "--link-drop-at S instead)"),
+    )  # fmt: skip
+    for refuse, what in refused:
+        if refuse:
+            raise ValueError(f"--onboard does not take {what}")
+
+
 def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
@@ -342,6 +381,7 @@ def check_args(args: FlyArgs) -> None:
             "time: drop --fast"
         )
     _check_fault_kinds(args)
+    _check_onboard(args)
     if args.uri is not None:
         check_uri(args.uri, "--uri")
     elif not args.sim and os.environ.get("CFLIB_URI"):
