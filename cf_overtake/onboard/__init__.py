@@ -15,6 +15,10 @@ One job per module:
 - :mod:`~cf_overtake.onboard.app`: the Crazyflie firmware app around the policy
   (``app/``: an out-of-tree app; ``app/host/``: the firmware's test double).
 - :mod:`~cf_overtake.onboard.export`: the export as one call (the script's config).
+- :mod:`~cf_overtake.onboard.host_app`: the app built for this machine, run tick by tick
+  (the virtual Crazyflie's on-board app); :mod:`~cf_overtake.onboard.flight`: the host's
+  side of an on-board flight (target, obstacle packets, land); :mod:`~cf_overtake.onboard.connect`:
+  the student and the link of ``fly.py --onboard``.
 
 ``python scripts/export_onboard.py --student agents/student_attitude.zip --out DIR``
 is the command line; docs/onboard.md the figures.
