@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import cf_overtake  # noqa: F401  (registers the env)
-from cf_overtake.envs.actions import rpm_to_action
+from cf_overtake.envs.actions import AttitudeCommand, attitude_to_action, rpm_to_action
 from cf_overtake.envs.observation import OBS_SIZE, OBS_VEL
 from cf_overtake.evaluate import EpisodeResult, aggregate, run_episode
 from cf_overtake.policies import PolicyDiagnostics, load_policy
@@ -273,3 +273,110 @@ def test_monitor_settings_from_a_dict_and_refusals(expert: MPCPolicy) -> None:
         SafetyFilter(_hover_student(expert.env.params), expert, monitor={"ood_rms_z": -1})
     off = MonitorConfig(ood_rms_z=math.inf, ood_max_z=math.inf, progress_window_s=math.inf)
     assert not off.ood_enabled and not off.progress_enabled
+
+
+# ---------------------------------------------------------------- attitude mode
+ATT_ENV = {**ENV, "control": "attitude"}
+
+
+def _attitude_hover_student(params) -> StudentPolicy:  # noqa: ANN001
+    """An attitude 'student' that always asks for level hover: it never leaves the start."""
+    command = AttitudeCommand(0.0, 0.0, 0.0, params.mass_kg * params.gravity_mps2)
+    weights = (np.zeros((4, OBS_SIZE), np.float32),)
+    network = StudentNetwork(weights, (attitude_to_action(command, params),))
+    return StudentPolicy(network, "attitude", plan_steps=0)
+
+
+@pytest.fixture(scope="module")
+def attitude_expert() -> MPCPolicy:
+    policy = load_policy("mpc", ATT_ENV)
+    assert isinstance(policy, MPCPolicy)
+    return policy
+
+
+@pytest.fixture(scope="module")
+def attitude_student() -> StudentPolicy:
+    student = load_policy("nn", ATT_ENV)
+    assert isinstance(student, StudentPolicy) and student.network.history_steps == 6
+    return student
+
+
+def _attitude_observations(scenario: str, seeds: range) -> list[np.ndarray]:
+    env = gym.make("CfOvertake-v0", scenario=scenario, action_delay_steps=1, control="attitude")
+    out = [env.reset(seed=s)[0] for s in seeds]
+    env.close()
+    return out
+
+
+def test_no_progress_hands_a_hovering_attitude_student_to_the_expert(
+    attitude_expert: MPCPolicy,
+) -> None:
+    config = MonitorConfig(progress_window_s=1.5, progress_hold_s=8.0)
+    student = _attitude_hover_student(attitude_expert.env.params)
+    filtered = SafetyFilter(student, attitude_expert, monitor=config)
+    env = gym.make("CfOvertake-v0", max_episode_steps=500, **ATT_ENV)
+    result = run_episode(env, filtered, seed=0)
+    env.close()
+    assert result.success and not result.collision
+    by_reason = filtered.interventions_by_reason
+    assert by_reason["no_progress"] > 0 and by_reason["ood"] == 0
+    assert result.statuses["ok"] >= int(1.5 / DT)
+    assert filtered.interventions == sum(by_reason.values()) == result.interventions
+
+
+def test_attitude_student_stats_with_history_are_found_and_flag_far_features(
+    attitude_student: StudentPolicy,
+) -> None:
+    """The shipped attitude student remembers 6 steps; its monitor reads the normaliser
+    of its features now (30 canonical ones), found from its network."""
+    stats = feature_stats_for(attitude_student)
+    assert stats is not None and stats.features == "canonical" and stats.mean.shape == (30,)
+    from_zip = FeatureStats.from_student_zip(agents_dir() / "student_attitude.zip")
+    np.testing.assert_allclose(stats.std, from_zip.std)
+    config = MonitorConfig()
+    monitor = StudentMonitor(config, stats, DT)
+    typical = _attitude_observations("mixed", range(800, 806))
+    for obs in typical:
+        monitor.reset()
+        assert monitor.update(obs) is None
+    far = typical[0].copy()
+    far[OBS_VEL] = (3.0, -3.0, 2.0)  # m/s, body frame
+    far[13:16] = (25.0, -25.0, 10.0)  # rad/s
+    monitor.reset()
+    assert monitor.update(far) is Reason.OOD
+
+
+def test_history_student_remembers_the_steps_the_expert_flew(
+    attitude_expert: MPCPolicy, attitude_student: StudentPolicy
+) -> None:
+    """The monitor hands every step to the expert (a z threshold no step passes); the
+    student still sees every observation, so once back it acts as a student that flew
+    them all."""
+    always = MonitorConfig(ood_rms_z=1e-9, progress_window_s=math.inf)
+    filtered = SafetyFilter(attitude_student, attitude_expert, monitor=always)
+    env = gym.make("CfOvertake-v0", **{**ATT_ENV, "scenario": "overtake"})
+    obs, _ = env.reset(seed=3)
+    filtered.reset()
+    seen = []
+    for _ in range(12):
+        seen.append(obs)
+        obs, *_ = env.step(filtered.act(obs))
+        assert filtered.diagnostics.extra["intervention_reason"] == "ood"
+    env.close()
+    fresh = load_policy("nn", ATT_ENV)
+    fresh.reset()
+    for o in seen:
+        fresh.act(o)
+    np.testing.assert_array_equal(filtered.student.act(obs), fresh.act(obs))
+
+
+def test_attitude_filter_with_a_nan_observation_flies_the_expert() -> None:
+    from cf_overtake.policies.mpc_policy import EnvSpec
+
+    stand_in = _NanTolerantExpert(EnvSpec(control="attitude", action_delay_steps=1))
+    filtered = SafetyFilter(_MustNotAct(), stand_in, rollout="hold")
+    obs = _attitude_observations("seed", range(1))[0]
+    obs[12] = np.nan
+    action = filtered.act(obs)
+    np.testing.assert_array_equal(action, stand_in.act(obs))
+    assert filtered.diagnostics.extra["intervention_reason"] == "ood"

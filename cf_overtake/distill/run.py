@@ -40,7 +40,6 @@ from cf_overtake.distill.evaluation import (
 )
 from cf_overtake.distill.rollouts import RolloutPool, collect
 from cf_overtake.distill.training import finetune, make_student_model, train_student
-from cf_overtake.envs.actions import ControlMode
 from cf_overtake.jsonio import write_json
 from cf_overtake.policies.student import StudentNetwork
 
@@ -265,12 +264,7 @@ def _evaluate_all(path: str, config: DistillConfig, progress: bool) -> dict[str,
     out["student"] = evaluate_policy_file(path, config, progress=progress)
     if config.eval_expert:
         out["expert"] = evaluate_policy_file(config.expert, config, progress=progress)
-    if config.eval_filter_episodes and config.control is not ControlMode.ROTOR_SPEEDS:
-        out["student_filtered"] = {
-            "skipped": "the safety filter predicts the student with the rotor-speed model; "
-            "it has no attitude-mode version"
-        }
-    elif config.eval_filter_episodes:
+    if config.eval_filter_episodes:  # either control mode: the filter predicts with its model
         plan = {n: config.eval_filter_episodes for n in config.eval_scenarios[:1]}
         out["student_filtered"] = evaluate_policy_file(
             path, config, plan, {"safety_filter": True}, progress

@@ -5,19 +5,30 @@ Each ``act``:
 
 1. the expert acts on the observation too (it runs every step, in the shadow, so its
    warm start, delay compensation and disturbance estimate stay current: an expert
-   woken up only when needed would plan from a stale estimate);
-2. the student's action is checked by prediction with the model
-   (:func:`cf_overtake.dynamics.rk4_step`, nominal drone plus the expert's disturbance
-   estimate): the actions already in flight (the known delay), then the student's
-   candidate, then the student rolled out in closed loop on the predicted states
-   (``rollout="student"``) or the candidate held (``rollout="hold"``), for
-   ``horizon_steps`` control steps; the other drone moves at its observed velocity;
-3. if a predicted position comes closer to the other drone than
-   ``params.safety_radius_m + separation_margin_m`` or closer to the position bounds
-   (or the floor) than ``bound_margin_m``, or a predicted body velocity or rate leaves
-   ``envelope_factor`` times its bound of constraint (6) (the expert itself rides the
-   bounds, which are soft in its OCP; far beyond them the drone is tumbling, long before
-   it reaches a position bound), the expert's action is applied instead.
+   woken up only when needed would plan from a stale estimate); the student acts on
+   every finite observation too, so a student with a memory of past steps
+   (``history_steps`` > 0) remembers the steps the expert flew;
+2. the student's action is checked by prediction with the model of the env's control
+   mode (:mod:`cf_overtake.policies.prediction`: the report's rotor-speed model
+   :func:`cf_overtake.dynamics.rk4_step` for ``control="rotor_speeds"``, the attitude
+   MPC's model of the attitude-controlled drone for ``control="attitude"``; the nominal
+   drone plus the expert's disturbance estimate): the actions already in flight (the
+   known delay), then the student's candidate, then the student rolled out in closed
+   loop on the predicted states (``rollout="student"``, its memory carried along) or
+   the candidate held (``rollout="hold"``), for ``horizon_steps`` control steps; the
+   other drone moves at its observed velocity;
+3. if a predicted position comes into the expert's keep-out around the other drone
+   (the sphere of radius ``params.safety_radius_m``, or the expert's ellipsoid
+   ``keep_out_radii_m`` when it has one, each radius widened by
+   ``separation_margin_m``) or closer to the position bounds (or the floor) than
+   ``bound_margin_m``, or a predicted velocity or rate leaves ``envelope_factor`` times
+   its bound of constraint (6) as the expert's OCP bounds it (the expert itself rides
+   the bounds, which are soft in its OCP; far beyond them the drone is tumbling, long
+   before it reaches a position bound): the body velocity and body rates in rotor-speed
+   mode, the world velocity in attitude mode (the attitude OCP bounds no rate:
+   :meth:`~cf_overtake.policies.prediction.AttitudePredictor.envelope`), or anything in
+   the prediction is not finite (a NaN candidate, state, rolled-out action or
+   disturbance estimate: fail closed), the expert's action is applied instead.
 
 The student monitor (:mod:`cf_overtake.policies.monitor`, ``monitor=``, on by default)
 hands the step to the expert before that check when the student is out of its training
@@ -29,8 +40,9 @@ Interventions are counted per episode, in all and by reason (``"safety"``, ``"oo
 ``diagnostics.status`` is ``"ok"`` for the student's action and ``"filtered"`` for the
 expert's (so the evaluator's status counts report the intervention rate),
 ``diagnostics.extra`` carries the counts, the reason of the step
-(``intervention_reason``, None for the student's action), the monitor's scores and the
-predicted minimum separation (NaN when not predicted).
+(``intervention_reason``, None for the student's action), the check that failed
+(``predicted_violation``: :class:`Violation`, None when safe or not predicted), the
+monitor's scores and the predicted minimum separation (NaN when not predicted).
 
 The filtered student costs what the expert costs (plus ~1 ms of prediction): it is a
 safety layer for evaluation and flight, not the fast path.
@@ -47,10 +59,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from cf_overtake import quaternion as quat
-from cf_overtake.dynamics import QUAT, rk4_step
-from cf_overtake.envs.actions import ControlMode, action_to_rpm, rpm_to_action
-from cf_overtake.envs.observation import build_observation, split_observation
+from cf_overtake.envs.actions import ControlMode
+from cf_overtake.envs.observation import OBS_SIZE, build_observation, split_observation
+from cf_overtake.mpc.config import MPCConfig
 from cf_overtake.policies.base import (
     Policy,
     PolicyDiagnostics,
@@ -58,6 +69,7 @@ from cf_overtake.policies.base import (
     ScenarioAware,
     ShadowExpert,
 )
+from cf_overtake.policies.history import ObservationHistory
 from cf_overtake.policies.monitor import (
     REASONS,
     FeatureStats,
@@ -68,8 +80,15 @@ from cf_overtake.policies.monitor import (
     monitor_config,
 )
 from cf_overtake.policies.mpc_policy import EnvSpec
+from cf_overtake.policies.prediction import StatePredictor, predictor_for
 
-__all__ = ["SafetyFilter", "FilterRollout", "record_applied_action", "predict_positions"]
+__all__ = [
+    "SafetyFilter",
+    "FilterRollout",
+    "Violation",
+    "record_applied_action",
+    "predict_positions",
+]
 
 
 class FilterRollout(StrEnum):
@@ -81,12 +100,45 @@ class FilterRollout(StrEnum):
     """Hold the candidate action over the horizon (cheaper, cruder)."""
 
 
+class Violation(StrEnum):
+    """Which check a predicted step failed."""
+
+    KEEP_OUT = "keep_out"
+    """Inside the (margin-widened) keep-out around the other drone."""
+    BOUNDS = "bounds"
+    """Within ``bound_margin_m`` of a position bound."""
+    FLOOR = "floor"
+    """Within ``bound_margin_m`` of the floor."""
+    SPEED = "speed"
+    """A velocity component beyond ``envelope_factor`` times its bound."""
+    RATE = "rate"
+    """A body rate beyond ``envelope_factor`` times its bound (rotor-speed mode)."""
+    NOT_FINITE = "not_finite"
+    """A NaN or inf in the candidate, the disturbance estimate, a state or an action."""
+
+
 @runtime_checkable
 class HasNetwork(Protocol):
     """A student whose network can be rolled out on predicted observations."""
 
     network: Callable[[np.ndarray], np.ndarray]
-    """Observation (26,) -> normalised action (4,)."""
+    """Its input (the observation (26,), or the extended input of a student with
+    history) -> normalised action (4,)."""
+
+
+@runtime_checkable
+class RemembersSteps(Protocol):
+    """A student network that reads the last ``history_steps`` steps besides the
+    observation (:mod:`cf_overtake.policies.history`)."""
+
+    history_steps: int
+
+
+@runtime_checkable
+class HasMPCConfig(Protocol):
+    """An expert that says how it plans (its keep-out shape)."""
+
+    config: MPCConfig
 
 
 def record_applied_action(expert: Any, action: np.ndarray) -> None:
@@ -113,18 +165,27 @@ def predict_positions(
     return out
 
 
+def _finite(values: np.ndarray) -> bool:
+    # the sum of floats is finite iff every one is (inf - inf is NaN)
+    return math.isfinite(float(np.sum(values)))
+
+
 class SafetyFilter:
     """The student, with the MPC expert's action whenever the student's is predicted unsafe.
 
     :param student: the student (a :class:`~cf_overtake.policies.student.StudentPolicy`;
-        ``rollout="student"`` needs its ``network``).
-    :param expert: the MPC expert (acts every step, see the module docstring).
-    :param env: the env both act in (default: the expert's ``env``).
+        ``rollout="student"`` needs its ``network``), of either control mode.
+    :param expert: the MPC expert (acts every step, see the module docstring), of the
+        same control mode.
+    :param env: the env both act in (default: the expert's ``env``); its ``control``
+        picks the prediction model (:func:`~cf_overtake.policies.prediction.predictor_for`).
     :param horizon_steps: control steps predicted after the actions in flight.
-    :param separation_margin_m: extra distance to keep beyond ``params.safety_radius_m`` (m).
+    :param separation_margin_m: extra distance to keep beyond the keep-out (m): added to
+        ``params.safety_radius_m``, or to each of the expert's ``keep_out_radii_m``.
     :param bound_margin_m: distance to keep from the position bounds and the floor (m).
-    :param envelope_factor: predicted |v_i| and |omega_i| (body frame) must stay within
-        this many times ``params.velocity_bound_mps`` / ``params.rate_bound_radps`` (-).
+    :param envelope_factor: predicted |v_i| and |omega_i| must stay within this many
+        times ``params.velocity_bound_mps`` / ``params.rate_bound_radps`` (-), in the
+        frames the expert's OCP bounds them (the predictor's ``envelope``).
     :param rollout: ``"student"`` or ``"hold"`` (:class:`FilterRollout`).
     :param monitor: the student monitor's settings
         (:class:`~cf_overtake.policies.monitor.MonitorConfig`, or a dict of its fields);
@@ -159,9 +220,16 @@ class SafetyFilter:
             )
         self.student, self.expert = student, expert
         self.env = env or expert.env
-        if self.env.control is not ControlMode.ROTOR_SPEEDS:
+        expert_control = ControlMode(expert.env.control)
+        if ControlMode(self.env.control) is not expert_control:
             raise ValueError(
-                "the safety filter predicts with rotor speeds: use control='rotor_speeds'"
+                f"the safety filter's expert acts in control mode {expert_control.value!r}, "
+                f"the env in {ControlMode(self.env.control).value!r}: load the expert for the "
+                "env's mode"
+            )
+        if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, int | np.integer):
+            raise ValueError(
+                f"horizon_steps must be a whole number of steps, got {horizon_steps!r}"
             )
         if horizon_steps < 1:
             raise ValueError(f"horizon_steps must be >= 1, got {horizon_steps!r}")
@@ -178,17 +246,29 @@ class SafetyFilter:
         self._network = student.network if isinstance(student, HasNetwork) else None
         if self.rollout is FilterRollout.STUDENT and self._network is None:
             raise ValueError("rollout='student' needs a student with a `network`; use 'hold'")
+        self._history_steps = (
+            int(self._network.history_steps) if isinstance(self._network, RemembersSteps) else 0
+        )
         params = self.env.params
-        self.keep_out_m = params.safety_radius_m + self.separation_margin_m
+        radii = None
+        if isinstance(expert, HasMPCConfig) and expert.config.keep_out_radii_m is not None:
+            radii = expert.config.keep_out_radii_m
+        self.keep_out_radii_m = (
+            np.full(3, params.safety_radius_m) if radii is None else np.asarray(radii, float)
+        ) + self.separation_margin_m
+        """Radii (3,) (m) of the keep-out the prediction must stay out of (x, y, z)."""
+        self._inv_radii = 1.0 / self.keep_out_radii_m
         self._bound = params.position_bound_m - self.bound_margin_m
         self._floor = self.bound_margin_m
         self._max_speed = envelope_factor * params.velocity_bound_mps
         self._max_rate = envelope_factor * params.rate_bound_radps
-        self._params = params
-        self._step = rk4_step(params, self.env.control_dt_s, with_disturbance=True)
+        self.predictor: StatePredictor = predictor_for(
+            self.env.control, params, self.env.control_dt_s
+        )
         self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
-        self._hover_action = rpm_to_action(np.full(4, params.hover_rpm), params)
+        self._hover_action = np.asarray(self.predictor.hover_action, dtype=np.float32)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._n_pending, 1))
+        self._memory = ObservationHistory(self._history_steps)
         self._expert_wants_scenario = isinstance(expert, ScenarioAware)
         self.monitor_config = monitor_config(monitor)
         self.monitor: StudentMonitor | None = None
@@ -203,6 +283,7 @@ class SafetyFilter:
         self.interventions = 0
         self.interventions_by_reason = dict.fromkeys(REASONS, 0)
         self.steps = 0
+        self._violation: Violation | None = None
         self._diag = PolicyDiagnostics()
         self.reset()
 
@@ -211,6 +292,7 @@ class SafetyFilter:
         """New episode: both policies reset, the counts zeroed, hover assumed in flight."""
         self.student.reset()
         self.expert.reset()
+        self._memory.reset()
         self._sent.clear()
         for _ in range(self._n_pending):
             self._sent.append(self._hover_action)
@@ -243,13 +325,24 @@ class SafetyFilter:
         expert_action = np.asarray(self.expert.act(obs), dtype=np.float32)
         expert_diag = self.expert.diagnostics
         t1 = time.perf_counter()
+        o = np.asarray(obs)
+        candidate: np.ndarray | None = None
+        if o.shape == (OBS_SIZE,) and _finite(o):
+            # every step, so that a student with history remembers the expert's steps too;
+            # the filter's own copy of that memory carries the rollout
+            candidate = np.asarray(self.student.act(obs), dtype=np.float32)
+            if self._history_steps:
+                self._memory.push(o)
         reason = self.monitor.update(obs) if self.monitor is not None else None
         min_sep = math.nan
+        self._violation = None
         if reason is None:
-            candidate = self.student.act(obs)
-            min_sep, safe = self.check(obs, candidate)
+            min_sep, safe = (
+                self.check(obs, candidate) if candidate is not None else (math.nan, False)
+            )
             if not safe:
                 reason = Reason.SAFETY
+                self._violation = self._violation or Violation.NOT_FINITE
         safe = reason is None
         if safe:
             action = candidate
@@ -272,6 +365,7 @@ class SafetyFilter:
             extra={
                 "intervened": not safe,
                 "intervention_reason": None if reason is None else reason.value,
+                "predicted_violation": None if self._violation is None else self._violation.value,
                 "interventions": self.interventions,
                 "interventions_by_reason": dict(self.interventions_by_reason),
                 "steps": self.steps,
@@ -291,39 +385,81 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ prediction
     def check(self, obs: np.ndarray, candidate: np.ndarray) -> tuple[float, bool]:
-        """Predict the candidate's consequences: (min predicted separation (m), safe?)."""
-        parts = split_observation(obs)
-        x = parts["ego_state"]
-        x[QUAT] = quat.normalize(x[QUAT])
+        """Predict the candidate's consequences: (min predicted separation (m), safe?).
+
+        Call after the student acted on ``obs`` (a student with history: after its
+        memory took ``obs``). The failed check, if any, is :attr:`last_violation`.
+        """
+        self._violation = None
+        d = np.asarray(self.expert.disturbance_mps2, dtype=np.float64)
+        a0 = np.asarray(candidate, dtype=np.float64)
+        o = np.asarray(obs, dtype=np.float64)
+        if not (a0.shape == (4,) and _finite(a0) and _finite(d) and _finite(o)):
+            self._violation = Violation.NOT_FINITE
+            return math.nan, False
+        parts = split_observation(o)
+        pred = self.predictor
+        x = pred.start(parts["ego_state"])
         target = parts["target"]
         p_obst, v_obst = parts["obstacle_pos"], parts["obstacle_vel"]
-        d = np.asarray(self.expert.disturbance_mps2, dtype=np.float64)
         queue = deque(np.asarray(a, dtype=np.float64) for a in self._sent)
-        queue.append(np.asarray(candidate, dtype=np.float64))
+        queue.append(a0)
+        memory = (
+            self._memory.copy()
+            if self._history_steps and self.rollout is FilterRollout.STUDENT
+            else None
+        )
         dt = self.env.control_dt_s
         min_sep = math.inf
         for k in range(1, self._n_pending + self.horizon_steps + 1):
             a = queue.popleft()
-            x = np.asarray(self._step(x, action_to_rpm(a, self._params), d)).ravel()
-            p = x[0:3]
-            sep = float(np.linalg.norm(p - (p_obst + v_obst * (k * dt))))
+            if not _finite(a):
+                self._violation = Violation.NOT_FINITE
+                return min_sep, False
+            x = pred.step(x, a, d)
+            p = pred.position(x)
+            o_pos = p_obst + v_obst * (k * dt)
+            offset = p - o_pos
+            sep = float(np.linalg.norm(offset))
             min_sep = min(min_sep, sep)
-            if (
-                sep < self.keep_out_m
-                or float(np.max(np.abs(p))) > self._bound
-                or p[2] < self._floor
-                or float(np.max(np.abs(x[7:10]))) > self._max_speed
-                or float(np.max(np.abs(x[10:13]))) > self._max_rate
-                or not math.isfinite(sep)
-            ):
+            velocity, rates = pred.envelope(x, a)
+            self._violation = self._violated(x, p, offset, velocity, rates)
+            if self._violation is not None:
                 return min_sep, False
             last = queue[-1] if queue else a
             if self.rollout is FilterRollout.STUDENT:
-                q = quat.normalize(x[QUAT])
-                state = np.concatenate((p, q, x[7:13]))
-                o_pos = p_obst + v_obst * (k * dt)
-                o = build_observation(state, target, o_pos, v_obst, last)
-                queue.append(np.asarray(self._network(o), dtype=np.float64))
+                o_k = build_observation(pred.ego_state(x, a), target, o_pos, v_obst, last)
+                student_input = o_k if memory is None else memory.push(o_k)
+                queue.append(np.asarray(self._network(student_input), dtype=np.float64))
             else:
-                queue.append(np.asarray(candidate, dtype=np.float64))
+                queue.append(a0)
         return min_sep, True
+
+    @property
+    def last_violation(self) -> Violation | None:
+        """The check the last prediction failed (None: it passed, or none was made)."""
+        return self._violation
+
+    def _violated(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        offset: np.ndarray,
+        velocity: np.ndarray,
+        rates: np.ndarray,
+    ) -> Violation | None:
+        """The first check one predicted step fails (None: it passes all)."""
+        if not (_finite(x) and _finite(velocity) and _finite(rates)):
+            return Violation.NOT_FINITE
+        scaled = offset * self._inv_radii
+        if float(scaled @ scaled) < 1.0:
+            return Violation.KEEP_OUT
+        if float(np.max(np.abs(p))) > self._bound:
+            return Violation.BOUNDS
+        if p[2] < self._floor:
+            return Violation.FLOOR
+        if float(np.max(np.abs(velocity))) > self._max_speed:
+            return Violation.SPEED
+        if rates.size and float(np.max(np.abs(rates))) > self._max_rate:
+            return Violation.RATE
+        return None
