@@ -21,7 +21,9 @@ from cf_overtake.hardware.sim_high_level import (
     decode_trajectory_command,
 )
 from cf_overtake.hardware.trajectory import (
+    MAX_START_ACCEL_MPS2,
     POLY4D_BYTES,
+    START_BLEND_S,
     TrajectoryPiece,
     TrajectoryUploadError,
     evaluate_pieces,
@@ -79,7 +81,7 @@ def test_the_uploaded_path_starts_at_rest_meets_the_plan_and_ends_at_rest(scenar
         after = evaluate_pieces(pieces, t + 1e-7)
         for x, y in zip(before, after, strict=True):
             np.testing.assert_allclose(x, y, atol=1e-5)
-    blend = pieces[0].duration_s
+    first, last = pieces[0].duration_s, pieces[-2].duration_s
     speed = float(np.linalg.norm(scenario.obstacle_velocity_mps))
     ts, states = _samples(pieces, sum(piece.duration_s for piece in pieces) + 1.0)
     off_plan = np.array(
@@ -88,13 +90,24 @@ def test_the_uploaded_path_starts_at_rest_meets_the_plan_and_ends_at_rest(scenar
             for t, s in zip(ts, states, strict=True)
         ]
     )
-    assert off_plan.max() <= 0.25 * speed * blend + 1e-9  # the start's catch-up, at most
-    on_plan = (ts >= blend) & (ts <= scenario.obstacle_duration_s - blend / 2)
+    # behind by the start's catch-up at most, or the corner's cut:
+    assert off_plan.max() <= max(0.227 * speed * first, 0.079 * speed * last) + 1e-9
+    on_plan = (ts >= first) & (ts <= scenario.obstacle_duration_s - last / 2)
     assert off_plan[on_plan].max() < 1e-9 if on_plan.any() else True  # the plan itself
     end = np.asarray(scenario.obstacle_end_m)
     p, v, _ = states[-1]
     np.testing.assert_allclose(p, end, atol=1e-9)
     assert np.abs(v).max() == 0.0
+
+
+def test_a_faster_obstacle_starts_over_a_longer_blend_within_the_acceleration() -> None:
+    base = make_scenario("overtake")
+    v = np.asarray(base.obstacle_velocity_mps)
+    fast = base.with_overrides(obstacle_velocity_mps=tuple(3 * v), obstacle_duration_s=2.5)
+    pieces = obstacle_path_pieces(fast)
+    assert pieces[0].duration_s > START_BLEND_S
+    ts, states = _samples(pieces[:1], pieces[0].duration_s)
+    assert max(np.linalg.norm(s[2]) for s in states) <= MAX_START_ACCEL_MPS2
 
 
 def test_a_static_obstacle_has_no_path_to_upload() -> None:

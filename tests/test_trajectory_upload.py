@@ -112,7 +112,7 @@ def test_the_obstacle_flies_its_uploaded_path_through_cflib_and_both_land(
     assert result.outcome == Outcome.LANDED and result.reached_target, result.reason
     assert result.obstacle_outcome == "landed"
     assert result.log.metadata["obstacle_path_commands"] == "trajectory"
-    pieces = obstacle_path_pieces(SCENARIO, config.blend_s)
+    pieces = obstacle_path_pieces(SCENARIO, config.start_blend_s, config.end_blend_s)
     data = pack_pieces(pieces)
     commander = firmware.drone.fw.high_level
     assert bytes(commander.memory[: len(data)]) == data  # what cflib wrote, byte for byte

@@ -55,7 +55,8 @@ from cf_overtake.hardware.link import HighLevelCommander, Link, LinkError
 from cf_overtake.hardware.supervisor import SafetyAction, SafetySupervisor, Verdict
 from cf_overtake.hardware.telemetry import FlightLog
 from cf_overtake.hardware.trajectory import (
-    DEFAULT_BLEND_S,
+    END_BLEND_S,
+    START_BLEND_S,
     TrajectoryCommander,
     obstacle_path_pieces,
 )
@@ -223,7 +224,8 @@ class ObstacleConfig:
     :param escape_min_s: ... in no less than this (s).
     :param path_by_trajectory: fly a moving path as an uploaded trajectory (False: one
         linear ``go_to``, the velocity steps as planned).
-    :param blend_s: the uploaded path's corner blends (s).
+    :param start_blend_s: the uploaded path's start blend, at least (s) ...
+    :param end_blend_s: ... and its end blend (s).
     """
 
     takeoff_s: float = 2.5
@@ -246,7 +248,8 @@ class ObstacleConfig:
     escape_speed_mps: float = 0.5
     escape_min_s: float = 0.6
     path_by_trajectory: bool = True
-    blend_s: float = DEFAULT_BLEND_S
+    start_blend_s: float = START_BLEND_S
+    end_blend_s: float = END_BLEND_S
 
 
 PATH_TRAJECTORY_ID = 1
@@ -353,7 +356,8 @@ class ObstacleDrone(ObstacleSource):
     def upload_path(self) -> None:
         """Upload a moving path as a trajectory (see the module doc); a LinkError if the
         write fails (the flight is refused), ``go_to`` if the drone has no memory for it."""
-        pieces = obstacle_path_pieces(self.scenario, self.config.blend_s)
+        cfg = self.config
+        pieces = obstacle_path_pieces(self.scenario, cfg.start_blend_s, cfg.end_blend_s)
         if pieces and self.config.path_by_trajectory:
             if not isinstance(self.link, TrajectoryCommander):
                 why = f"its link {type(self.link).__name__} cannot upload a trajectory"

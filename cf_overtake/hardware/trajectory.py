@@ -18,10 +18,12 @@ can follow (its position loop lags, then overshoots). The uploaded path blends b
 corners with 7th-order pieces (zero acceleration and jerk at their ends, so the
 commander's feed-forward is continuous):
 
-- *start*: from rest at the path's start onto the plan, reached ``blend_s`` later with
-  its position and velocity (it catches up: faster than the plan in between);
-- *end*: across the corner, from the plan ``blend_s / 2`` before the end to the hover
-  point at rest ``blend_s / 2`` after it (it cuts the corner by at most a few mm);
+- *start*: from rest at the path's start onto the plan, reached :data:`START_BLEND_S`
+  later with its position and velocity (it catches up: faster than the plan in
+  between, at most 0.23 x speed x blend behind it);
+- *end*: across the corner, from the plan half :data:`END_BLEND_S` before the end to
+  the hover point at rest half of it after (it cuts the corner by at most 0.078 x
+  speed x blend);
 - the constant-velocity piece between is the plan itself; a last piece hovers.
 """
 
@@ -42,7 +44,9 @@ if TYPE_CHECKING:
 __all__ = [
     "POLY4D_BYTES",
     "TRAJECTORY_MEMORY_BYTES",
-    "DEFAULT_BLEND_S",
+    "START_BLEND_S",
+    "MAX_START_ACCEL_MPS2",
+    "END_BLEND_S",
     "TrajectoryPiece",
     "TrajectoryCommander",
     "TrajectoryUploadError",
@@ -58,10 +62,18 @@ POLY4D_BYTES = 4 * 8 * 4 + 4
 """One ``struct poly4d``: 4 x 8 float32 coefficients and a float32 duration (bytes)."""
 TRAJECTORY_MEMORY_BYTES = 4096
 """The firmware's ``TRAJECTORY_MEMORY_SIZE`` (bytes): 31 poly4d pieces."""
-DEFAULT_BLEND_S = 1.0
-"""How long the path's start and end blends last (s): at the scenarios' speeds
-(0.1-0.5 m/s) a peak acceleration of about 0.2-1 m/s^2, and the start blend is at most
-0.2 x speed x blend_s behind the plan (2 cm at 0.1 m/s)."""
+START_BLEND_S = 0.3
+"""The shortest start blend (s): from rest onto the plan, at most 0.23 x speed x blend
+behind it (0.7 cm at 0.1 m/s), with a peak acceleration of about 5 x speed / blend
+(1.7 m/s^2 at 0.1 m/s). Tuned on the virtual Crazyflie's position loop
+(docs/two_drones.md §7): 0.3 s halves the largest error of the first 1.5 s against a
+linear go-to at 0.1-0.3 m/s; 1 s was worse than the go-to."""
+MAX_START_ACCEL_MPS2 = 2.0
+"""The start blend is lengthened so that its peak acceleration stays below this (m/s^2,
+a 12 degree tilt): 0.75 s at 0.3 m/s."""
+END_BLEND_S = 1.0
+"""The end blend (s), across the corner: it cuts it by at most 0.078 x speed x blend
+(7.8 mm at 0.1 m/s), peak deceleration 1.9 x speed / blend."""
 _FORMAT = "<33f"
 
 
@@ -170,6 +182,10 @@ def evaluate_pieces(
     return last.evaluate(last.duration_s)[0], np.zeros(3), np.zeros(3)
 
 
+_CATCH_UP_ACCEL = 5.1
+"""The start blend's peak acceleration over speed / blend (-), of its polynomial."""
+
+
 def _line(p0: np.ndarray, v: np.ndarray, duration_s: float) -> TrajectoryPiece:
     coefficients = np.zeros((3, 8))
     coefficients[:, 0], coefficients[:, 1] = p0, v
@@ -177,14 +193,20 @@ def _line(p0: np.ndarray, v: np.ndarray, duration_s: float) -> TrajectoryPiece:
 
 
 def obstacle_path_pieces(
-    scenario: Scenario, blend_s: float = DEFAULT_BLEND_S, hover_s: float = 1.0
+    scenario: Scenario,
+    start_blend_s: float = START_BLEND_S,
+    end_blend_s: float = END_BLEND_S,
+    hover_s: float = 1.0,
 ) -> list[TrajectoryPiece]:
     """The scenario's obstacle path as pieces (see the module doc), from its start at
     rest; empty for a static obstacle (nothing to fly).
 
-    :param blend_s: each corner's blend (s); shortened to fit a short path (at most a
-        third of its duration for the start, as much for the end).
+    :param start_blend_s: the start's blend (s), at least; lengthened to keep its peak
+        acceleration below :data:`MAX_START_ACCEL_MPS2`.
+    :param end_blend_s: the end's blend (s).
     :param hover_s: the last piece, at rest at the path's end (s).
+
+    Both blends are shortened to fit a short path (each at most a third of it).
     """
     duration = scenario.obstacle_duration_s
     if duration <= 0:
@@ -192,15 +214,17 @@ def obstacle_path_pieces(
     start = np.asarray(scenario.obstacle_start_m, dtype=float)
     end = np.asarray(scenario.obstacle_end_m, dtype=float)
     v = np.asarray(scenario.obstacle_velocity_mps, dtype=float)
-    blend = min(blend_s, duration / 3.0)
+    speed = float(np.linalg.norm(v))
+    first = min(max(start_blend_s, _CATCH_UP_ACCEL * speed / MAX_START_ACCEL_MPS2), duration / 3)
+    last = min(end_blend_s, duration / 3)
     zero = np.zeros(3)
-    on_plan = start + v * blend
-    leave = end - v * (blend / 2)
-    pieces = [TrajectoryPiece(blend, seventh_order(blend, (start, zero, zero), (on_plan, v, zero)))]
-    straight = duration - 1.5 * blend
+    on_plan = start + v * first
+    leave = end - v * (last / 2)
+    pieces = [TrajectoryPiece(first, seventh_order(first, (start, zero, zero), (on_plan, v, zero)))]
+    straight = duration - first - last / 2
     if straight > 1e-6:
         pieces.append(_line(on_plan, v, straight))
-    pieces.append(TrajectoryPiece(blend, seventh_order(blend, (leave, v, zero), (end, zero, zero))))
+    pieces.append(TrajectoryPiece(last, seventh_order(last, (leave, v, zero), (end, zero, zero))))
     pieces.append(_line(end, zero, hover_s))
     return pieces
 
