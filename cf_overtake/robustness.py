@@ -67,13 +67,15 @@ def condition_env_options(
 
 
 def summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """The figures a condition is judged by (rates in [0, 1], separation in m)."""
+    """The figures a condition is judged by (rates in [0, 1], separation in m; a
+    filtered student's intervention rate also by the filter's reason)."""
     return {
         "episodes": metrics.get("episodes"),
         "success_rate": metrics.get("success_rate"),
         "collision_rate": metrics.get("collision_rate"),
         "crash_rate": metrics.get("crash_rate"),
         "intervention_rate": metrics.get("intervention_rate"),
+        "intervention_rate_by_reason": metrics.get("intervention_rate_by_reason"),
         "min_separation_m": (metrics.get("min_separation_m") or {}).get("min"),
         "failed_seeds": metrics.get("failed_seeds"),
     }

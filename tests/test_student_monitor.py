@@ -235,6 +235,11 @@ def test_intervention_rate_by_reason_overall_and_per_scenario() -> None:
     )
     assert results[0].summary()["interventions_by_reason"] == {"safety": 2, "no_progress": 8}
     assert set(REASONS) == {"safety", "ood", "no_progress"}
+    # robustness.py's row per condition carries the split too
+    from cf_overtake.robustness import summary_row
+
+    row = summary_row(metrics)
+    assert row["intervention_rate_by_reason"] == metrics["intervention_rate_by_reason"]
 
 
 # ---------------------------------------------------------------- settings
