@@ -26,6 +26,14 @@ checked every step before the safety prediction:
 The expert runs every step anyway (the filter keeps it warm), so a hand-over is seamless.
 Each handed step is an intervention; the filter counts them by reason (:class:`Reason`).
 
+The monitor reads only the observation and the distance to the target, so it is the
+same for both control modes. For a student with history (``history_steps`` > 0, e.g.
+the shipped attitude student's 6 steps) it scores the features of the observation now:
+each remembered block is the body velocity, body rates and previous action of an
+earlier observation, each scored as that observation's own when it was current, so
+scoring the blocks again would add no new feature (and the filter keeps the student's
+memory whole: the student sees every observation, also those the expert flies).
+
 The features' statistics (:class:`FeatureStats`) are the student's normaliser: read
 from the student itself when it exposes them, else from the student zip (its
 ``policy.pth`` tensors, ``torch.load(weights_only=True)``, nothing unpickled) whose
@@ -88,7 +96,11 @@ class MonitorConfig:
     there is 3.93 (median 0.97, 99th 2.51), the largest single |z| 39 (99.9th
     percentile 12.6); the no-progress window fires in 1 of the 294 successful flights
     (after 2.2 s), the settle window in none (their longest stay within 8 cm before
-    success is 98 steps, 2 s).
+    success is 98 steps, 2 s). They hold for the shipped attitude student (6 remembered
+    steps) inside the filter, on 100 ``mixed`` and 100 ``full`` validation episodes
+    (seeds 800-899, off the held-out 5000+): RMS z-score median 0.81-0.86, 99.9th
+    percentile 3.3; out of distribution on at most 0.04 % of the steps, no progress on
+    0.18-0.21 %, every episode a success.
 
     :param ood_rms_z: root mean square of the features' z-scores above which a step is
         out of distribution (-): 4, about the 99.9th percentile of the validation steps.

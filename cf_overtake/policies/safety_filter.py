@@ -166,8 +166,9 @@ def predict_positions(
 
 
 def _finite(values: np.ndarray) -> bool:
-    # the sum of floats is finite iff every one is (inf - inf is NaN)
-    return math.isfinite(float(np.sum(values)))
+    # the sum of floats is finite iff every one is (inf - inf is NaN); a Python sum of
+    # a short list costs a third of np.sum's call
+    return math.isfinite(sum(np.ravel(values).tolist()))
 
 
 class SafetyFilter:
