@@ -417,3 +417,46 @@ def test_the_egos_link_lost_mid_flight_lands_both_the_ego_first_and_exits_1(
     assert summary["outcome"] == "link_lost" and not summary["reached_target"]
     assert summary["obstacle_outcome"] == "landed"
     _assert_both_down_the_ego_first(ego_uri, policy.struck_at_s)
+
+
+def _abort_figures(kind: str) -> str:
+    """One end-to-end abort flight (``ctrl_c`` or ``link_lost``), in figures."""
+    import os
+    import signal
+    import tempfile
+
+    from cf_overtake.hardware.virtual_cf.driver import drop_link
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def strike(uri: str):
+        if kind == "ctrl_c":
+            return lambda: os.kill(os.getpid(), signal.SIGINT)
+        return lambda: drop_link(uri)
+
+    code, summary, policy, ego_uri = _fly_app(
+        Path(tempfile.mkdtemp()), lambda uri: MidFlight(strike(uri), 60)
+    )
+    t_ego, ego, _ = _history(ego_uri)
+    t_obs, obstacle, _ = _history(ego_uri.replace("-ego", "-obstacle"))
+    struck = policy.struck_at_s
+    k, n = int(np.searchsorted(t_ego, struck)), min(len(ego), len(obstacle))
+
+    def down_s(t: np.ndarray, p: np.ndarray) -> float:
+        after = t >= struck
+        return float(t[after][np.argmax(p[after, 2] < 0.05)] - struck)
+
+    closest = np.linalg.norm(ego[k:n] - obstacle[k:n], axis=1).min()
+    return (
+        f"{kind}: exit {code}; ego {summary['outcome']}, obstacle {summary['obstacle_outcome']}; "
+        f"{np.linalg.norm(ego[k] - obstacle[k]):.2f} m apart when struck; on the floor "
+        f"{down_s(t_ego, ego):.2f} s (ego) and {down_s(t_obs, obstacle):.2f} s (obstacle) "
+        f"after; closest after {closest:.3f} m; contacts {running_world(ego_uri).contact_steps}; "
+        f"ego down at {np.round(ego[-1, :2], 2)}, obstacle at {np.round(obstacle[-1, :2], 2)}"
+    )
+
+
+if __name__ == "__main__":  # the figures of docs/two_drones.md §8
+    import sys
+
+    print(_abort_figures(sys.argv[1]))
