@@ -387,3 +387,20 @@ def test_filter_keeps_out_of_the_experts_ellipsoid() -> None:
     assert filtered.last_violation is Violation.KEEP_OUT
     sphere = SafetyFilter(_attitude_student(hover), load_policy("mpc", ATT_ENV), rollout="hold")
     assert sphere.check(obs, hover)[1] is True
+
+
+def test_distillation_final_evaluation_flies_the_filtered_attitude_student() -> None:
+    """_evaluate_all (the card's evaluation) runs the filter in attitude mode too."""
+    from cf_overtake.distill.config import DistillConfig
+    from cf_overtake.distill.run import _evaluate_all
+    from cf_overtake.policies.agents import agents_dir
+
+    config = DistillConfig(
+        env_options={**DEFAULT_ENV_OPTIONS, "control": "attitude"}, eval_scenarios=("seed",),
+        eval_episodes=(1,), eval_filter_episodes=1, eval_expert=False, workers=1,
+    )  # fmt: skip
+    out = _evaluate_all(str(agents_dir() / "student_attitude.zip"), config, progress=False)
+    filtered = out["student_filtered"]["seed"]
+    assert "skipped" not in out["student_filtered"]
+    assert filtered["episodes"] == 1 and filtered["collision_rate"] == 0.0
+    assert filtered["intervention_rate"] is not None
