@@ -27,6 +27,7 @@ from cf_overtake.hardware.obstacle_drone import (
     PATH_TRAJECTORY_ID,
     ObstacleConfig,
     ObstacleDrone,
+    PathCommands,
 )
 from cf_overtake.hardware.sim_high_level import decode_trajectory_command
 from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
@@ -156,7 +157,7 @@ def _upload_with(answer) -> ObstacleDrone:
 
 def test_a_drone_without_a_trajectory_memory_flies_its_path_as_one_linear_go_to() -> None:
     drone = _upload_with(False)
-    assert drone.path_commands == "go_to"
+    assert drone.path_commands == PathCommands.GO_TO
     assert drone.log.metadata["obstacle_path_commands"] == "go_to"
     assert drone.link.uploaded == [(PATH_TRAJECTORY_ID, 4)]
 

@@ -29,6 +29,9 @@ Its faults (link lost, a stale or frozen estimate, its supervisor's limits, drif
 more than ``max_tracking_error_m`` off its path, e.g. pushed, or landing early) are
 verdicts the flight turns into an abort of the ego's policy: both land, the ego first
 if they are within ``close_m`` (the obstacle holds where it is until the ego is down).
+When the ego's own link is lost the ego flies on for its firmware's watchdog and then
+falls: the obstacle first moves sideways out of the column of that way down
+(:meth:`ObstacleDrone.ego_fall_way`), holds until the watchdog has ended, then lands.
 """
 
 from __future__ import annotations
@@ -68,6 +71,7 @@ __all__ = [
     "PlannedObstacle",
     "ObstacleConfig",
     "ObstaclePhase",
+    "PathCommands",
     "ObstacleDrone",
     "ObstacleError",
 ]
@@ -158,6 +162,17 @@ class ObstacleSource:
 
 class PlannedObstacle(ObstacleSource):
     """The one-drone flight's obstacle: the scenario's path, nothing to fly."""
+
+
+class PathCommands(StrEnum):
+    """How the obstacle drone's path is flown (the flight log's ``obstacle_path_commands``)."""
+
+    NONE = "none"
+    """A static obstacle: no path."""
+    GO_TO = "go_to"
+    """One linear go-to over the segment (a drone without a trajectory memory)."""
+    TRAJECTORY = "trajectory"
+    """The uploaded trajectory of :func:`~cf_overtake.hardware.trajectory.obstacle_path_pieces`."""
 
 
 class ObstaclePhase(StrEnum):
@@ -302,8 +317,10 @@ class ObstacleDrone(ObstacleSource):
         self.on_path_start = on_path_start
         self.start = np.asarray(scenario.obstacle_start_m, dtype=float)
         self.end = np.asarray(scenario.obstacle_end_m, dtype=float)
-        self.path_commands = "none" if scenario.obstacle_duration_s <= 0 else "go_to"
-        """How its path is flown: ``trajectory``, ``go_to`` or ``none`` (static)."""
+        self.path_commands = (
+            PathCommands.NONE if scenario.obstacle_duration_s <= 0 else PathCommands.GO_TO
+        )
+        """How its path is flown (set by :meth:`upload_path`)."""
 
     # ------------------------------------------------------------------ measured
     def measured(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -358,7 +375,7 @@ class ObstacleDrone(ObstacleSource):
         write fails (the flight is refused), ``go_to`` if the drone has no memory for it."""
         cfg = self.config
         pieces = obstacle_path_pieces(self.scenario, cfg.start_blend_s, cfg.end_blend_s)
-        if pieces and self.config.path_by_trajectory:
+        if pieces and cfg.path_by_trajectory:
             if not isinstance(self.link, TrajectoryCommander):
                 why = f"its link {type(self.link).__name__} cannot upload a trajectory"
             else:
@@ -368,10 +385,10 @@ class ObstacleDrone(ObstacleSource):
                     raise type(exc)(f"obstacle drone: {exc}") from exc
                 why = "it reports no trajectory memory"
                 if uploaded:
-                    self.path_commands = "trajectory"
-            if self.path_commands != "trajectory":
+                    self.path_commands = PathCommands.TRAJECTORY
+            if self.path_commands != PathCommands.TRAJECTORY:
                 logger.warning("obstacle drone: %s; its path is one linear go_to", why)
-        self.log.metadata["obstacle_path_commands"] = self.path_commands
+        self.log.metadata["obstacle_path_commands"] = str(self.path_commands)
 
     def take_off(self) -> None:
         arm(self.link, self.flight, self.log, on_request=self._armed)
@@ -452,7 +469,7 @@ class ObstacleDrone(ObstacleSource):
         super().start_path(now_s)
         duration = self.scenario.obstacle_duration_s
         if duration > 0 and self.phase == ObstaclePhase.HOLD:
-            if self.path_commands == "trajectory":
+            if self.path_commands == PathCommands.TRAJECTORY:
                 assert isinstance(self.link, TrajectoryCommander)  # checked when uploaded
                 self.link.start_trajectory(PATH_TRAJECTORY_ID)
             else:
