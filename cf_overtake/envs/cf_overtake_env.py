@@ -21,10 +21,11 @@ from cf_overtake.envs.actions import (
 )
 from cf_overtake.envs.attitude_controller import AttitudeController, AttitudeLoop
 from cf_overtake.envs.attitude_native import USERDATA_SIZE
+from cf_overtake.envs.core import ego_state
 from cf_overtake.envs.decorations import Decorations
 from cf_overtake.envs.downwash import DownwashModel
 from cf_overtake.envs.events import EventDetector
-from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation, rotate_scalars
+from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation
 from cf_overtake.envs.realism import (
     DEFAULT_MOTOR_TIME_CONSTANT_S,
     DelayLine,
@@ -635,13 +636,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _ego_state(self) -> list[float]:
         """The true 13-state (p, q with qw >= 0, body velocity, body rates) as floats."""
-        px, py, pz, qw, qx, qy, qz = self._qpos[0:7].tolist()
-        vx, vy, vz, wx, wy, wz = self._qvel[0:6].tolist()
-        if qw < 0.0:
-            qw, qx, qy, qz = -qw, -qx, -qy, -qz
-        # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
-        bx, by, bz = rotate_scalars(qw, -qx, -qy, -qz, vx, vy, vz)
-        return [px, py, pz, qw, qx, qy, qz, bx, by, bz, wx, wy, wz]
+        return ego_state(self._qpos[0:7], self._qvel[0:6])
 
     # ------------------------------------------------------------------ observation
     def _measure(

@@ -1,5 +1,6 @@
-"""The observation of CfOvertake-v0: one pure function, shared by the env, the hardware
-wrapper and the policies, so the three can never disagree on the layout.
+"""The observation of CfOvertake-v0: one pure function, shared by the single and the
+batched env (n worlds at once), the hardware wrapper and the policies, so they can never
+disagree on the layout.
 
 ===== ===================================================== ======= ======= =====
 index meaning                                               min     max     unit
@@ -23,6 +24,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from cf_overtake.envs.core import columns, is_batch, positive_w, rotate_scalars
 
 __all__ = [
     "OBS_SIZE",
@@ -77,18 +80,6 @@ def _floats(values: Any) -> list[float]:
     return values if isinstance(values, list) else list(values)
 
 
-def rotate_scalars(
-    w: float, x: float, y: float, z: float, a: float, b: float, c: float
-) -> list[float]:
-    """S(q) v for q = (w, x, y, z), v = (a, b, c) as floats: v + 2w (u x v) + 2u x (u x v)."""
-    tx, ty, tz = 2.0 * (y * c - z * b), 2.0 * (z * a - x * c), 2.0 * (x * b - y * a)
-    return [
-        a + w * tx + (y * tz - z * ty),
-        b + w * ty + (z * tx - x * tz),
-        c + w * tz + (x * ty - y * tx),
-    ]
-
-
 def body_to_world(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """S(q) v for a unit quaternion q = (qw, qx, qy, qz) (3,).
 
@@ -100,38 +91,43 @@ def body_to_world(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def build_observation(
-    ego_state: np.ndarray,
-    target_m: np.ndarray,
-    obstacle_pos_m: np.ndarray,
-    obstacle_vel_mps: np.ndarray,
-    prev_action: np.ndarray,
+    ego_state: Any,
+    target_m: Any,
+    obstacle_pos_m: Any,
+    obstacle_vel_mps: Any,
+    prev_action: Any,
 ) -> np.ndarray:
-    """The observation vector (float32, 26) of the module table.
+    """The observation vector (float32, 26) of the module table, or the ``(n, 26)``
+    observations of n worlds (every argument with a leading axis n).
 
-    :param ego_state: (p world m, q (w, x, y, z) body->world, v body m/s, omega body rad/s) (13,).
-    :param target_m: target position, world (m) (3,).
-    :param obstacle_pos_m: obstacle position, world (m) (3,).
-    :param obstacle_vel_mps: obstacle velocity, world (m/s) (3,).
-    :param prev_action: the last action sent, normalised to [-1, 1] (4,).
+    :param ego_state: (p world m, q (w, x, y, z) body->world, v body m/s, omega body rad/s)
+        (13,) or (n, 13).
+    :param target_m: target position, world (m) (3,) or (n, 3).
+    :param obstacle_pos_m: obstacle position, world (m) (3,) or (n, 3).
+    :param obstacle_vel_mps: obstacle velocity, world (m/s) (3,) or (n, 3).
+    :param prev_action: the last action sent, normalised to [-1, 1] (4,) or (n, 4).
     """
-    # Plain floats: on vectors of 3 and 4 they are several times faster than NumPy.
-    s = _floats(ego_state)
+    s = columns(ego_state)  # per-world values (:mod:`cf_overtake.envs.core`)
     if len(s) != 13:
         raise ValueError(f"ego_state must have 13 entries (p, q, v, omega), got {len(s)}")
-    px, py, pz, qw, qx, qy, qz = s[0:7]
-    if qw < 0.0:
-        qw, qx, qy, qz = -qw, -qx, -qy, -qz
-    tx, ty, tz = _floats(target_m)
-    ox, oy, oz = _floats(obstacle_pos_m)
-    vx, vy, vz = _floats(obstacle_vel_mps)
+    px, py, pz = s[0], s[1], s[2]
+    qw, qx, qy, qz = positive_w(s[3], s[4], s[5], s[6])
+    tx, ty, tz = columns(target_m)
+    ox, oy, oz = columns(obstacle_pos_m)
+    vx, vy, vz = columns(obstacle_vel_mps)
     ex, ey, ez = rotate_scalars(qw, qx, qy, qz, s[7], s[8], s[9])
     values = [px, py, pz, tx - px, ty - py, tz - pz, qw, qx, qy, qz]
-    values += s[7:13]
+    values.extend(s[7:13])
     values += [ox - px, oy - py, oz - pz, vx - ex, vy - ey, vz - ez]
-    values += _floats(prev_action)
-    obs = np.array(values, dtype=np.float32)
-    if obs.shape != (OBS_SIZE,):
+    values.extend(columns(prev_action))
+    if len(values) != OBS_SIZE:
         raise ValueError(f"prev_action must have 4 entries, got {len(values) - OBS_SIZE + 4}")
+    if is_batch(ego_state):
+        obs = np.empty((len(px), OBS_SIZE), dtype=np.float32)
+        for k, value in enumerate(values):
+            obs[:, k] = value
+    else:
+        obs = np.array(values, dtype=np.float32)
     np.minimum(obs, OBS_HIGH, out=obs)
     return np.maximum(obs, OBS_LOW, out=obs)
 

@@ -45,9 +45,10 @@ from cf_overtake.envs.attitude_controller import (
 )
 from cf_overtake.envs.attitude_native import USERDATA_LAYOUT, install_callback
 from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
+from cf_overtake.envs.core import ego_state
 from cf_overtake.envs.downwash import DownwashModel
 from cf_overtake.envs.events import EventDetector
-from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, rotate_scalars
+from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.realism import (
     DelayLine,
     DelayRange,
@@ -443,7 +444,7 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._mocap[worlds, ids.obstacle_mocap] = start_pos[worlds]
         if self._ideal_sensing:  # only the reset rows (autoresets are every step at 1024)
             rows = self._ego_state(worlds)
-            return _build_observations(
+            return build_observation(
                 rows, self._target[worlds], start_pos[worlds], start_vel[worlds],
                 self._prev_action[worlds],
             )  # fmt: skip
@@ -506,21 +507,12 @@ class CfOvertakeVectorEnv(VectorEnv):
         return ud[:, rpm_sum : rpm_sum + 4] / self.n_substeps
 
     def _ego_state(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """The true 13-states (N, 13), or those of ``rows``: p, q with qw >= 0, body
-        velocity, body rates."""
+        """The true 13-states (N, 13), or those of ``rows``
+        (:func:`~cf_overtake.envs.core.ego_state`)."""
         qpos, qvel = self._qpos, self._qvel
         if rows is not None:
             qpos, qvel = qpos[rows], qvel[rows]
-        state = np.empty((qpos.shape[0], 13))
-        state[:, 0:7] = qpos[:, 0:7]
-        flip = state[:, 3] < 0.0
-        if flip.any():
-            state[flip, 3:7] *= -1.0
-        qw, qx, qy, qz = state[:, 3], state[:, 4], state[:, 5], state[:, 6]
-        b = rotate_scalars(qw, -qx, -qy, -qz, qvel[:, 0], qvel[:, 1], qvel[:, 2])
-        state[:, 7], state[:, 8], state[:, 9] = b
-        state[:, 10:13] = qvel[:, 3:6]
-        return state
+        return ego_state(qpos[:, 0:7], qvel[:, 0:6])
 
     def _obstacle_state(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`Scenario.obstacle_state` of every world at its time (N, 3) x 2."""
@@ -621,9 +613,7 @@ class CfOvertakeVectorEnv(VectorEnv):
                 measured = self._measure(int(i), state, obstacle_pos, obstacle_vel)
                 ego, pos, vel = self._observation_delay[i].push(measured)
                 state[i], obstacle_pos[i], obstacle_vel[i] = ego, pos, vel
-        return _build_observations(
-            state, self._target, obstacle_pos, obstacle_vel, self._prev_action
-        )
+        return build_observation(state, self._target, obstacle_pos, obstacle_vel, self._prev_action)
 
     def _reset_info_rows(self, info: dict[str, Any], ids: np.ndarray) -> None:
         """Overwrite the rows ``ids`` of a step's ``info`` with what a reset reports (the
@@ -682,35 +672,3 @@ class CfOvertakeVectorEnv(VectorEnv):
         }
         info.update({f"_{k}": self._all for k in info})
         return info
-
-
-def _build_observations(
-    state: np.ndarray,
-    target: np.ndarray,
-    obstacle_pos: np.ndarray,
-    obstacle_vel: np.ndarray,
-    prev_action: np.ndarray,
-) -> np.ndarray:
-    """:func:`~cf_overtake.envs.observation.build_observation` over rows (N, 26)."""
-    n = state.shape[0]
-    q = state[:, 3:7].copy()
-    flip = q[:, 0] < 0.0
-    if flip.any():
-        q[flip] *= -1.0
-    p = state[:, 0:3]
-    ex = rotate_scalars(q[:, 0], q[:, 1], q[:, 2], q[:, 3], state[:, 7], state[:, 8], state[:, 9])
-    values = np.empty((n, 26))
-    values[:, 0:3] = p
-    values[:, 3:6] = target - p
-    values[:, 6:10] = q
-    values[:, 10:16] = state[:, 7:13]
-    values[:, 16:19] = obstacle_pos - p
-    values[:, 19], values[:, 20], values[:, 21] = (
-        obstacle_vel[:, 0] - ex[0],
-        obstacle_vel[:, 1] - ex[1],
-        obstacle_vel[:, 2] - ex[2],
-    )
-    values[:, 22:26] = prev_action
-    obs = values.astype(np.float32)
-    np.minimum(obs, OBS_HIGH, out=obs)
-    return np.maximum(obs, OBS_LOW, out=obs)
