@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from cf_overtake.envs.core import Worlds, columns, positive_w
+
 __all__ = [
     "STAGE_Q",
     "STAGE_R_PER_KRPM2",
@@ -65,10 +67,6 @@ REWARD_KEYS = (
 _Q = tuple(STAGE_Q.tolist())
 
 
-def _floats(values: Any) -> list[float] | tuple[float, ...]:
-    return values.tolist() if isinstance(values, np.ndarray) else values
-
-
 @dataclass(frozen=True)
 class RewardConfig:
     """Event rewards (dimensionless, in units of the normalised stage cost).
@@ -97,51 +95,54 @@ class RewardConfig:
 
 
 def stage_cost_terms(
-    ego_state: np.ndarray, target_m: np.ndarray, rotor_rpm: np.ndarray, hover_rpm: float
-) -> tuple[float, float, float, float, float]:
-    """The report's stage cost (1) split into position, attitude, velocity, rate and control.
+    ego_state: Any, target_m: Any, rotor_rpm: Any, hover_rpm: float
+) -> tuple[Worlds, Worlds, Worlds, Worlds, Worlds]:
+    """The report's stage cost (1) split into position, attitude, velocity, rate and
+    control, of one world (floats) or of n (``(n,)`` arrays, from ``(n, ...)`` inputs).
 
-    :param ego_state: the 13-state (p m, q, v body m/s, omega rad/s).
-    :param target_m: target position (m).
-    :param rotor_rpm: rotor speeds applied (RPM) (4,).
+    :param ego_state: the 13-state (p m, q, v body m/s, omega rad/s) (13,) or (n, 13).
+    :param target_m: target position (m) (3,) or (n, 3).
+    :param rotor_rpm: rotor speeds applied (RPM) (4,) or (n, 4).
     :param hover_rpm: u_hov (RPM).
     """
-    # Plain floats: several times faster than NumPy on 13 numbers, and this runs every step.
-    px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = _floats(ego_state)
-    tx, ty, tz = _floats(target_m)
-    if qw < 0.0:
-        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    # Per-world values (cf_overtake.envs.core): plain floats for one world, several times
+    # faster than NumPy on 13 numbers, and this runs every step.
+    px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz = columns(ego_state)
+    tx, ty, tz = columns(target_m)
+    qw, qx, qy, qz = positive_w(qw, qx, qy, qz)
     q = _Q
     position = q[0] * (px - tx) ** 2 + q[1] * (py - ty) ** 2 + q[2] * (pz - tz) ** 2
     attitude = q[3] * (qw - 1.0) ** 2 + q[4] * qx * qx + q[5] * qy * qy + q[6] * qz * qz
     velocity = q[7] * vx * vx + q[8] * vy * vy + q[9] * vz * vz
     rate = q[10] * wx * wx + q[11] * wy * wy + q[12] * wz * wz
-    du = [(u - hover_rpm) * 1e-3 for u in _floats(rotor_rpm)]
-    control = STAGE_R_PER_KRPM2 * sum(d * d for d in du)
+    d0, d1, d2, d3 = ((u - hover_rpm) * 1e-3 for u in columns(rotor_rpm))
+    control = STAGE_R_PER_KRPM2 * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3)
     return position, attitude, velocity, rate, control
 
 
 def reward_terms(
-    ego_state: np.ndarray,
-    target_m: np.ndarray,
-    rotor_rpm: np.ndarray,
+    ego_state: Any,
+    target_m: Any,
+    rotor_rpm: Any,
     hover_rpm: float,
     *,
-    success: bool,
-    collision: bool,
-    crash: bool,
+    success: bool | np.ndarray,
+    collision: bool | np.ndarray,
+    crash: bool | np.ndarray,
     config: RewardConfig,
-) -> dict[str, float]:
-    """Every reward term of the module table, keyed by :data:`REWARD_KEYS`."""
+) -> dict[str, Worlds]:
+    """Every reward term of the module table, keyed by :data:`REWARD_KEYS`: floats for
+    one world, ``(n,)`` arrays for n (the events then ``(n,)`` bool arrays)."""
     costs = stage_cost_terms(ego_state, target_m, rotor_rpm, hover_rpm)
     scale = -1.0 / COST_NORMALISER
+    # an event counts 1 when it happened, 0 when not (bools multiply as 1 / 0)
     return {
         "reward_position": costs[0] * scale,
         "reward_attitude": costs[1] * scale,
         "reward_velocity": costs[2] * scale,
         "reward_rate": costs[3] * scale,
         "reward_control": costs[4] * scale,
-        "reward_success": config.success_bonus if success else 0.0,
-        "reward_collision": -config.collision_penalty if collision else 0.0,
-        "reward_crash": -config.crash_penalty if crash else 0.0,
+        "reward_success": config.success_bonus * success,
+        "reward_collision": 0.0 - config.collision_penalty * collision,
+        "reward_crash": 0.0 - config.crash_penalty * crash,
     }

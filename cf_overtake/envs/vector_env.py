@@ -57,20 +57,13 @@ from cf_overtake.envs.realism import (
     ObservationNoise,
 )
 from cf_overtake.envs.registration import MAX_EPISODE_STEPS
-from cf_overtake.envs.rewards import (
-    COST_NORMALISER,
-    REWARD_KEYS,
-    STAGE_Q,
-    STAGE_R_PER_KRPM2,
-    RewardConfig,
-)
+from cf_overtake.envs.rewards import REWARD_KEYS, RewardConfig, reward_terms
 from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
 
 __all__ = ["CfOvertakeVectorEnv"]
 
 mujoco = scene.mujoco
 
-_Q = tuple(STAGE_Q.tolist())
 _ACTION_TOLERANCE = 1.0 + 1e-6
 _RESET_OPTIONS = ("scenario", "jitter_m", *scenario_field_names())
 _RANDOMISED_FIELDS = (
@@ -357,9 +350,13 @@ class CfOvertakeVectorEnv(VectorEnv):
         obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
         self._mocap[:, self._ids.obstacle_mocap] = obstacle_pos
         ev = self._events(state, obstacle_pos)
-        terms, reward = self._rewards_of(state, rpm, ev)
-        success, collision, out_of_bounds, floor_contact = ev[2], ev[4], ev[5], ev[6]
+        success, completed, collision, out_of_bounds, floor_contact = ev[2:7]
         crash = out_of_bounds | floor_contact
+        terms = reward_terms(
+            state, self._target, rpm, self._hover_rpm,
+            success=completed, collision=collision, crash=crash, config=self._rewards,
+        )  # fmt: skip
+        reward = sum(terms.values())
         terminated = collision | crash
         if self._terminate_on_success:
             terminated = terminated | success
@@ -558,38 +555,6 @@ class CfOvertakeVectorEnv(VectorEnv):
             out_of_bounds,
             floor_contact,
         )
-
-    def _rewards_of(
-        self, state: np.ndarray, rpm: np.ndarray, ev: tuple[np.ndarray, ...]
-    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """:func:`~cf_overtake.envs.rewards.reward_terms` over all worlds, same order."""
-        q = _Q
-        s, t = state.T, self._target.T
-        position = q[0] * (s[0] - t[0]) ** 2 + q[1] * (s[1] - t[1]) ** 2 + q[2] * (s[2] - t[2]) ** 2
-        attitude = q[3] * (s[3] - 1.0) ** 2 + q[4] * s[4] * s[4] + q[5] * s[5] * s[5]
-        attitude = attitude + q[6] * s[6] * s[6]
-        velocity = q[7] * s[7] * s[7] + q[8] * s[8] * s[8] + q[9] * s[9] * s[9]
-        rate = q[10] * s[10] * s[10] + q[11] * s[11] * s[11] + q[12] * s[12] * s[12]
-        du = (rpm - self._hover_rpm) * 1e-3
-        d0, d1, d2, d3 = du.T
-        control = STAGE_R_PER_KRPM2 * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3)
-        scale = -1.0 / COST_NORMALISER
-        _, _, _, completed, collision, out_of_bounds, floor_contact = ev
-        cfg = self._rewards
-        terms = {
-            "reward_position": position * scale,
-            "reward_attitude": attitude * scale,
-            "reward_velocity": velocity * scale,
-            "reward_rate": rate * scale,
-            "reward_control": control * scale,
-            "reward_success": np.where(completed, cfg.success_bonus, 0.0),
-            "reward_collision": np.where(collision, -cfg.collision_penalty, 0.0),
-            "reward_crash": np.where(out_of_bounds | floor_contact, -cfg.crash_penalty, 0.0),
-        }
-        reward = np.zeros(self.num_envs)
-        for key in REWARD_KEYS:
-            reward = reward + terms[key]
-        return terms, reward
 
     # ------------------------------------------------------------------ observation
     def _measure(
