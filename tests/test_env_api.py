@@ -12,14 +12,10 @@ import pytest
 
 import cf_overtake  # noqa: F401  (registers CfOvertake-v0)
 from cf_overtake.envs import ENV_ID, CfOvertakeEnv, register_envs
+from cf_overtake.envs.core_episode import INFO_KEYS
 from cf_overtake.envs.observation import OBS_SIZE
 from cf_overtake.envs.rendering import write_episode_video
 from cf_overtake.envs.rewards import REWARD_KEYS
-from cf_overtake.envs.vector_env import _INFO_KEYS as BATCHED_INFO_KEYS
-
-# The keys the batched env declares (and masks) for every world: the single env's info
-# must carry each of them, so the two envs cannot drift apart.
-INFO_KEYS = set(BATCHED_INFO_KEYS) - set(REWARD_KEYS)
 
 
 @pytest.mark.parametrize("control", ["rotor_speeds", "attitude"])
@@ -102,12 +98,12 @@ def test_same_seed_gives_identical_trajectories() -> None:
 def test_info_carries_truth_and_reward_terms_that_sum_to_the_reward() -> None:
     env = CfOvertakeEnv(scenario="overtake")
     _, info = env.reset(seed=0)
-    assert set(info) >= INFO_KEYS
+    assert set(info) >= set(INFO_KEYS)
     rng = np.random.default_rng(0)
     for _ in range(30):
         action = np.clip(env.hover_action + rng.normal(0, 0.02, 4), -1, 1)
         _, reward, terminated, _, info = env.step(action)
-        assert INFO_KEYS | set(REWARD_KEYS) <= set(info)
+        assert set(INFO_KEYS) | set(REWARD_KEYS) <= set(info)
         assert reward == pytest.approx(sum(info[k] for k in REWARD_KEYS), abs=1e-12)
         assert info["ego_state"].shape == (13,)
         assert info["separation_m"] == pytest.approx(

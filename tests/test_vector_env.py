@@ -105,6 +105,18 @@ def test_randomised_worlds_differ_and_collisions_end_episodes() -> None:
     np.testing.assert_allclose(terms, reward, atol=1e-12)
 
 
+def test_only_the_world_whose_shape_touches_the_floor_ends() -> None:
+    # z > 0 everywhere: the centres alone decide nothing; the collision cylinder (half
+    # height 5 mm) of world 1 reaches below the floor, world 2's stays 1 mm above it
+    venv = CfOvertakeVectorEnv(3)
+    venv.reset(seed=0)
+    venv.batch.bind("qpos")[1:3, 2] = (0.004, 0.006)
+    _, _, terminated, _, info = venv.step(np.tile(venv.hover_action, (3, 1)))
+    assert (info["ego_state"][:, 2] > 0.0).all()
+    assert info["floor_contact"].tolist() == terminated.tolist() == [False, True, False]
+    assert info["reward_crash"].tolist() == [0.0, -100.0, 0.0]
+
+
 def test_same_step_autoreset_returns_the_final_observation() -> None:
     venv = CfOvertakeVectorEnv(2, autoreset_mode="SameStep", max_episode_steps=3)
     first, _ = venv.reset(seed=1)

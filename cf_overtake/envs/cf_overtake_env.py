@@ -22,9 +22,10 @@ from cf_overtake.envs.actions import (
 from cf_overtake.envs.attitude_controller import AttitudeController, AttitudeLoop
 from cf_overtake.envs.attitude_native import USERDATA_SIZE
 from cf_overtake.envs.core import ego_state
+from cf_overtake.envs.core_episode import step_info
 from cf_overtake.envs.decorations import Decorations
 from cf_overtake.envs.downwash import DownwashModel
-from cf_overtake.envs.events import EventDetector
+from cf_overtake.envs.events import EventDetector, Events, distances
 from cf_overtake.envs.observation import OBS_HIGH, OBS_LOW, build_observation
 from cf_overtake.envs.realism import (
     DEFAULT_MOTOR_TIME_CONSTANT_S,
@@ -484,20 +485,9 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         state = self._ego_state()
         self._observation_delay.reset(self._measure(state, obstacle_pos, obstacle_vel))
         obs = self._observe(state, obstacle_pos, obstacle_vel)
-        info = {
-            "ego_state": np.array(state),
-            "obstacle_pos": obstacle_pos,
-            "obstacle_vel": obstacle_vel,
-            "target_pos": self._target.copy(),
-            "rotor_rpm": np.full(4, self._hover_rpm),
-            "time_s": 0.0,
-            "separation_m": math.dist(state[0:3], obstacle_pos),
-            "distance_to_target_m": math.dist(state[0:3], self._target),
-            "is_success": False,
-            "collision": False,
-            "out_of_bounds": False,
-            "floor_contact": False,
-        }
+        ev = Events.at_start(*distances(state, obstacle_pos, self._target_list))
+        rpm = np.full(4, self._hover_rpm)
+        info = step_info(state, obstacle_pos, obstacle_vel, self._target, rpm, 0.0, ev, {})
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -540,21 +530,7 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         reward = sum(terms.values())
         terminated = ev.collision or crash or (ev.is_success and self.terminate_on_success)
         obs = self._observe(state, obstacle_pos, obstacle_vel)
-        info = {
-            "ego_state": np.array(state),
-            "obstacle_pos": obstacle_pos,
-            "obstacle_vel": obstacle_vel,
-            "target_pos": self._target.copy(),
-            "rotor_rpm": np.array(rpm),
-            "time_s": time_s,
-            "separation_m": ev.separation_m,
-            "distance_to_target_m": ev.distance_to_target_m,
-            "is_success": ev.is_success,
-            "collision": ev.collision,
-            "out_of_bounds": ev.out_of_bounds,
-            "floor_contact": ev.floor_contact,
-            **terms,
-        }
+        info = step_info(state, obstacle_pos, obstacle_vel, self._target, rpm, time_s, ev, terms)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info

@@ -46,8 +46,9 @@ from cf_overtake.envs.attitude_controller import (
 from cf_overtake.envs.attitude_native import USERDATA_LAYOUT, install_callback
 from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
 from cf_overtake.envs.core import ego_state
+from cf_overtake.envs.core_episode import step_info
 from cf_overtake.envs.downwash import DownwashModel
-from cf_overtake.envs.events import EventDetector
+from cf_overtake.envs.events import EventDetector, Events, distances
 from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.realism import (
     DelayLine,
@@ -57,7 +58,7 @@ from cf_overtake.envs.realism import (
     ObservationNoise,
 )
 from cf_overtake.envs.registration import MAX_EPISODE_STEPS
-from cf_overtake.envs.rewards import REWARD_KEYS, RewardConfig, reward_terms
+from cf_overtake.envs.rewards import RewardConfig, reward_terms
 from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
 
 __all__ = ["CfOvertakeVectorEnv"]
@@ -77,21 +78,6 @@ _RANDOMISED_FIELDS = (
     "dof_invweight0",
     "body_invweight0",
     "actuator_acc0",
-)
-_INFO_KEYS = (
-    "ego_state",
-    "obstacle_pos",
-    "obstacle_vel",
-    "target_pos",
-    "rotor_rpm",
-    "time_s",
-    "separation_m",
-    "distance_to_target_m",
-    "is_success",
-    "collision",
-    "out_of_bounds",
-    "floor_contact",
-    *REWARD_KEYS,
 )
 
 
@@ -185,8 +171,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         model = t.model
         ids = scene.SceneIds.of(model)
         self._ids = ids
-        self._safety_radius_m = self.params.safety_radius_m
-        self._bound_m = self.params.position_bound_m
         if not self._rotor_mode:
             install_callback()  # the batch runs the compiled PID; there is no fallback
         n = self.num_envs
@@ -208,9 +192,11 @@ class CfOvertakeVectorEnv(VectorEnv):
         )
         self._scratch_model = copy.copy(model) if self._randomised else None
         self._scratch = mujoco.MjData(model)
-        self._contact = EventDetector(
-            model, self._scratch, ids, self.params, self._success_radius_m, 0.0, 1
-        )
+        self._events = EventDetector(
+            model, self._scratch, ids, self.params,
+            self._success_radius_m, self._success_speed_mps, self._success_hold_steps,
+            num_worlds=n, load_world=self._load_world,
+        )  # fmt: skip
         if not self._rotor_mode:
             controller = AttitudeController(self.params, k["firmware"], t.physics_dt_s)
             self._userdata_row = controller_userdata(controller, model, ids.ego_body)
@@ -224,7 +210,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._obstacle_duration = np.zeros(n)
         self._target = np.zeros((n, 3))
         self._steps = np.zeros(n, dtype=np.int64)
-        self._hold = np.zeros(n, dtype=np.int64)
         self._prev_action = np.tile(self._hover_action, (n, 1))
         self._applied_action = self._prev_action.copy()
         # the last max_delay + 1 actions of every world, a ring: world i applies the one
@@ -241,7 +226,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._needs_reset = np.zeros(n, dtype=bool)
         self._has_reset = False  # step() before the first reset() is refused, as gym.make's
         self._all = np.ones(n, dtype=bool)
-        self._mask = {f"_{k}": self._all for k in _INFO_KEYS}
         self._reset_worlds(np.arange(n), {})
 
     # ------------------------------------------------------------------ properties
@@ -302,7 +286,9 @@ class CfOvertakeVectorEnv(VectorEnv):
         obs[worlds] = self._reset_worlds(worlds, options)
         self._needs_reset[worlds] = False
         self._has_reset = True
-        return obs, self._info(np.zeros((self.num_envs, 4)) + self._hover_rpm, None)
+        info = self._start_info(np.arange(self.num_envs))
+        info.update({f"_{k}": self._all for k in info})
+        return obs, info
 
     def step(
         self, actions: np.ndarray
@@ -349,21 +335,22 @@ class CfOvertakeVectorEnv(VectorEnv):
         state = self._ego_state()
         obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
         self._mocap[:, self._ids.obstacle_mocap] = obstacle_pos
-        ev = self._events(state, obstacle_pos)
-        success, completed, collision, out_of_bounds, floor_contact = ev[2:7]
-        crash = out_of_bounds | floor_contact
+        ev = self._events.detect(state, obstacle_pos, self._target)
+        crash = ev.out_of_bounds | ev.floor_contact
         terms = reward_terms(
             state, self._target, rpm, self._hover_rpm,
-            success=completed, collision=collision, crash=crash, config=self._rewards,
+            success=ev.success_completed, collision=ev.collision, crash=crash,
+            config=self._rewards,
         )  # fmt: skip
         reward = sum(terms.values())
-        terminated = collision | crash
+        terminated = ev.collision | crash
         if self._terminate_on_success:
-            terminated = terminated | success
+            terminated = terminated | ev.is_success
         truncated = (self._steps >= self.max_episode_steps) & ~terminated
         # worlds restarting now draw no observation noise before their reset's draws
         obs = self._observe(state, obstacle_pos, obstacle_vel, np.flatnonzero(~restarting))
-        info = self._info(rpm, (state, obstacle_pos, obstacle_vel, time_s, ev, terms))
+        info = step_info(state, obstacle_pos, obstacle_vel, self._target, rpm, time_s, ev, terms)
+        info.update({f"_{k}": self._all for k in info})
         done = terminated | truncated
 
         if restarting.any():  # NextStep: the worlds that ended last step start afresh
@@ -433,7 +420,7 @@ class CfOvertakeVectorEnv(VectorEnv):
                 self._userdata[i, : row.size] = row if k == 1.0 else scaled_gain_userdata(row, k)
         self._mocap[worlds, ids.target_mocap] = self._target[worlds]
         self._steps[worlds] = 0
-        self._hold[worlds] = 0
+        self._events.reset(worlds)
         self._prev_action[worlds] = self._hover_action
         self._applied_action[worlds] = self._hover_action
         self._action_buffer[:, worlds] = self._hover_action
@@ -519,42 +506,10 @@ class CfOvertakeVectorEnv(VectorEnv):
         moving = (time_s < duration)[:, None]
         return position, np.where(moving, self._obstacle_velocity, 0.0)
 
-    def _events(self, state: np.ndarray, obstacle_pos: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The single env's events, over all worlds; mj_geomDistance only for the worlds
-        whose bounding spheres overlap (through the single env's EventDetector)."""
-        ids = self._ids
-        p = state[:, 0:3]
-        separation = np.sqrt(np.square(p - obstacle_pos).sum(axis=1))
-        collision = separation < self._safety_radius_m
-        z = p[:, 2]
-        out_of_bounds = np.abs(p).max(axis=1) > self._bound_m
-        floor_contact = z <= 0.0
-        near = ((separation < ids.contact_check_distance_m) & ~collision) | (
-            (z < ids.floor_check_height_m) & ~floor_contact
-        )
-        for i in np.flatnonzero(near):
-            self._scratch.qpos[:] = self._qpos[i]
-            self._scratch.mocap_pos[:] = self._mocap[i]
-            ev = self._contact.detect(
-                state[i].tolist(), obstacle_pos[i].tolist(), self._target[i].tolist()
-            )
-            collision[i] |= ev.collision
-            floor_contact[i] |= ev.floor_contact
-        distance = np.sqrt(np.square(p - self._target).sum(axis=1))
-        speed = np.sqrt(np.square(state[:, 7:10]).sum(axis=1))
-        holding = (distance < self._success_radius_m) & (speed < self._success_speed_mps)
-        self._hold = np.where(holding, self._hold + 1, 0)
-        is_success = self._hold >= self._success_hold_steps
-        completed = self._hold == self._success_hold_steps
-        return (
-            separation,
-            distance,
-            is_success,
-            completed,
-            collision,
-            out_of_bounds,
-            floor_contact,
-        )
+    def _load_world(self, i: int) -> None:
+        """World i's pose into the scratch MjData the contact checks run on."""
+        self._scratch.qpos[:] = self._qpos[i]
+        self._scratch.mocap_pos[:] = self._mocap[i]
 
     # ------------------------------------------------------------------ observation
     def _measure(
@@ -580,60 +535,23 @@ class CfOvertakeVectorEnv(VectorEnv):
                 state[i], obstacle_pos[i], obstacle_vel[i] = ego, pos, vel
         return build_observation(state, self._target, obstacle_pos, obstacle_vel, self._prev_action)
 
+    def _start_info(self, rows: np.ndarray) -> dict[str, Any]:
+        """The info of the worlds ``rows`` as a reset reports it (their current state, no
+        events, no reward terms)."""
+        state = self._ego_state(rows)
+        time_s = self._steps[rows] * self.control_dt_s
+        obstacle_pos, obstacle_vel = self._obstacle_state(self._steps * self.control_dt_s)
+        obstacle_pos, obstacle_vel = obstacle_pos[rows], obstacle_vel[rows]
+        target = self._target[rows]
+        ev = Events.at_start(*distances(state, obstacle_pos, target))
+        rpm = np.full((len(rows), 4), self._hover_rpm)
+        return step_info(state, obstacle_pos, obstacle_vel, target, rpm, time_s, ev, {})
+
     def _reset_info_rows(self, info: dict[str, Any], ids: np.ndarray) -> None:
         """Overwrite the rows ``ids`` of a step's ``info`` with what a reset reports (the
         new episode's state, no events, no reward terms), for worlds reset in that step."""
-        state = self._ego_state(ids)
-        obstacle_pos, obstacle_vel = self._obstacle_state(np.zeros(self.num_envs))
-        p = state[:, 0:3]
-        fresh = {
-            "ego_state": state,
-            "obstacle_pos": obstacle_pos[ids],
-            "obstacle_vel": obstacle_vel[ids],
-            "target_pos": self._target[ids],
-            "rotor_rpm": self._hover_rpm,
-            "time_s": 0.0,
-            "separation_m": np.sqrt(np.square(p - obstacle_pos[ids]).sum(axis=1)),
-            "distance_to_target_m": np.sqrt(np.square(p - self._target[ids]).sum(axis=1)),
-        }
+        fresh = self._start_info(ids)
         for key, value in info.items():
             if key[0] == "_" or np.ndim(value) == 0:
                 continue
             value[ids] = fresh.get(key, False if value.dtype == bool else 0.0)
-
-    def _info(self, rpm: np.ndarray, step: tuple[Any, ...] | None) -> dict[str, Any]:
-        if step is None:  # after reset
-            state = self._ego_state()
-            time_s = self._steps * self.control_dt_s
-            obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
-            p = state[:, 0:3]
-            false = np.zeros(self.num_envs, dtype=bool)
-            ev = (
-                np.sqrt(np.square(p - obstacle_pos).sum(axis=1)),
-                np.sqrt(np.square(p - self._target).sum(axis=1)),
-                false,
-                false,
-                false,
-                false,
-                false,
-            )
-            terms: dict[str, np.ndarray] = {}
-        else:
-            state, obstacle_pos, obstacle_vel, time_s, ev, terms = step
-        info = {
-            "ego_state": state,
-            "obstacle_pos": obstacle_pos,
-            "obstacle_vel": obstacle_vel,
-            "target_pos": self._target.copy(),
-            "rotor_rpm": rpm,
-            "time_s": time_s,
-            "separation_m": ev[0],
-            "distance_to_target_m": ev[1],
-            "is_success": ev[2],
-            "collision": ev[4],
-            "out_of_bounds": ev[5],
-            "floor_contact": ev[6],
-            **terms,
-        }
-        info.update({f"_{k}": self._all for k in info})
-        return info
