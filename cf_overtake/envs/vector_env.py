@@ -306,28 +306,8 @@ class CfOvertakeVectorEnv(VectorEnv):
             if self.metadata["autoreset_mode"] is (AutoresetMode.NEXT_STEP)
             else np.zeros(n, dtype=bool)
         )
-        buffer, size = self._action_buffer, self._action_buffer.shape[0]
-        if size > 1:
-            head = self._action_head
-            buffer[head] = a
-            applied = buffer[(head - self._delay) % size, np.arange(n)]
-            self._action_head = (head + 1) % size
-        else:
-            applied = a
-        if self._jitter_prob:  # a late command: the drone keeps the one it has
-            for i in np.flatnonzero(~restarting):
-                if self._rngs[i].random() < self._jitter_prob:
-                    applied[i] = self._applied_action[i]
-        self._applied_action = applied
-        if self._sag_per_s.any():
-            gains = self._randomised["actuator_gainprm"]
-            sag = np.maximum(0.0, 1.0 - self._sag_per_s * (self._steps * self.control_dt_s))
-            gains[:, self._ids.actuators, 0] = self._rotor_gain0 * sag[:, None]
-        if self._downwash is not None:  # the single env's force, per world
-            ids = self._ids
-            down = self._downwash.force_n(self._qpos[:, 0:3], self._mocap[:, ids.obstacle_mocap])
-            self._xfrc[:, ids.ego_body, 2] = -down
-        rpm = self._actuate(applied)
+        applied = self._delay_actions(a, restarting)
+        rpm = self._step_physics(applied)
         self._prev_action = a
         self._steps += 1
         time_s = self._steps * self.control_dt_s
@@ -471,10 +451,44 @@ class CfOvertakeVectorEnv(VectorEnv):
             np.clip(a, -1.0, 1.0, out=a)
         return a
 
-    def _actuate(self, a: np.ndarray) -> np.ndarray:
-        """Run the physics for one control step; return the mean rotor speeds (N, 4)."""
+    def _delay_actions(self, a: np.ndarray, restarting: np.ndarray) -> np.ndarray:
+        """The actions (N, 4) the worlds apply this step: world i the one sent delay[i]
+        steps ago, or, on a late command, the one it has (the single env's DelayLine and
+        jitter draw; no draw for the worlds ``restarting`` now)."""
+        n = self.num_envs
+        buffer, size = self._action_buffer, self._action_buffer.shape[0]
+        if size > 1:
+            head = self._action_head
+            buffer[head] = a
+            applied = buffer[(head - self._delay) % size, np.arange(n)]
+            self._action_head = (head + 1) % size
+        else:
+            applied = a
+        if self._jitter_prob:  # a late command: the drone keeps the one it has
+            for i in np.flatnonzero(~restarting):
+                if self._rngs[i].random() < self._jitter_prob:
+                    applied[i] = self._applied_action[i]
+        self._applied_action = applied
+        return applied
+
+    def _step_physics(self, applied: np.ndarray) -> np.ndarray:
+        """Advance every world's physics by one control step under ``applied`` (N, 4);
+        return the mean rotor speeds over it (N, 4) (RPM).
+
+        The physics seam: the battery sag and the downwash (held over the substeps), the
+        actuation (the rotor map, or the onboard PID run by MuJoCo inside each substep)
+        and ``n_substeps`` MuJoCo steps. Everything else reads the worlds' qpos / qvel.
+        """
+        ids = self._ids
+        if self._sag_per_s.any():
+            gains = self._randomised["actuator_gainprm"]
+            sag = np.maximum(0.0, 1.0 - self._sag_per_s * (self._steps * self.control_dt_s))
+            gains[:, ids.actuators, 0] = self._rotor_gain0 * sag[:, None]
+        if self._downwash is not None:  # the single env's force, per world
+            down = self._downwash.force_n(self._qpos[:, 0:3], self._mocap[:, ids.obstacle_mocap])
+            self._xfrc[:, ids.ego_body, 2] = -down
         if self._rotor_mode:  # the single env's plain-float map, in the same order
-            u = (a + 1.0) * 0.5
+            u = (applied + 1.0) * 0.5
             self._ctrl[:] = u * u
             self._batch.step(nstep=self.n_substeps)
             return u * self.params.rpm_max
@@ -482,10 +496,10 @@ class CfOvertakeVectorEnv(VectorEnv):
         cmd, _ = USERDATA_LAYOUT["COMMAND"]
         rpm_sum, _ = USERDATA_LAYOUT["RPM_SUM"]
         # action_to_attitude, elementwise
-        ud[:, cmd] = a[:, 0] * MAX_TILT_RAD
-        ud[:, cmd + 1] = a[:, 1] * MAX_TILT_RAD
-        ud[:, cmd + 2] = a[:, 2] * MAX_YAW_RATE_RADPS
-        ud[:, cmd + 3] = (a[:, 3] + 1.0) * 0.5 * self.params.thrust_max_n
+        ud[:, cmd] = applied[:, 0] * MAX_TILT_RAD
+        ud[:, cmd + 1] = applied[:, 1] * MAX_TILT_RAD
+        ud[:, cmd + 2] = applied[:, 2] * MAX_YAW_RATE_RADPS
+        ud[:, cmd + 3] = (applied[:, 3] + 1.0) * 0.5 * self.params.thrust_max_n
         ud[:, rpm_sum : rpm_sum + 4] = 0.0
         self._batch.step(nstep=self.n_substeps)
         return ud[:, rpm_sum : rpm_sum + 4] / self.n_substeps
