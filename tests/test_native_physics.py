@@ -270,6 +270,65 @@ def test_the_library_is_rebuilt_when_the_source_changes(monkeypatch, tmp_path) -
     assert build.build_library() != first
 
 
+_ENV_OPTIONS = {
+    "motor_time_constant_s": 0.02,
+    "randomize": {"mass": 0.2, "inertia": 0.1, "ct": 0.1, "cd": 0.1, "motor": 0.05,
+                  "attitude_gains": 0.2, "battery_sag": 0.05},
+    "downwash": True,
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("control", list(ControlMode))
+def test_batched_env_on_native_physics_equals_it_on_mujoco(control) -> None:
+    """physics="native" in the batched env: the same episodes (autoresets, randomised
+    drones, motor lag, battery sag, downwash) as physics="mujoco", states to the
+    tolerance above, the same events and rewards."""
+    from cf_overtake.envs.vector_env import CfOvertakeVectorEnv
+
+    n = 8
+    envs = {
+        physics: CfOvertakeVectorEnv(
+            n,
+            physics=physics,
+            num_threads=2,
+            control=control,
+            max_episode_steps=150,
+            **_ENV_OPTIONS,
+        )  # fmt: skip
+        for physics in ("mujoco", "native")
+    }
+    assert isinstance(envs["native"].batch, NativeBatch)
+    rng = np.random.default_rng(11)
+    hover = envs["mujoco"].hover_action
+    out = {}
+    for physics, env in envs.items():
+        env.reset(seed=3)
+        out[physics] = []
+    ended = 0
+    for _ in range(400):
+        a = np.clip(hover + 0.1 * rng.standard_normal((n, 4)), -1, 1)
+        for physics, env in envs.items():
+            obs, reward, terminated, truncated, info = env.step(a)
+            out[physics].append((obs, reward, terminated, truncated, info["ego_state"]))
+        ended += int(np.sum(terminated | truncated))
+    assert ended >= n  # autoresets happened
+    for ref, ours in zip(out["mujoco"], out["native"], strict=True):
+        np.testing.assert_allclose(ours[4], ref[4], atol=ATOL, rtol=RTOL)
+        np.testing.assert_allclose(ours[0], ref[0], atol=1e-6)  # float32 observations
+        np.testing.assert_allclose(ours[1], ref[1], atol=1e-9)
+        np.testing.assert_array_equal(ours[2], ref[2])
+        np.testing.assert_array_equal(ours[3], ref[3])
+    for env in envs.values():
+        env.close()
+
+
+def test_batched_env_refuses_an_unknown_physics_backend() -> None:
+    from cf_overtake.envs.vector_env import CfOvertakeVectorEnv
+
+    with pytest.raises(ValueError, match="choose from \\['mujoco', 'native'\\]"):
+        CfOvertakeVectorEnv(2, physics="bullet")
+
+
 def _report() -> None:  # pragma: no cover - run as a script for the figures
     for control in ControlMode:
         for tau in (0.0, 0.02):

@@ -13,8 +13,8 @@ tests/test_native_physics.py pins it to the MuJoCo scene.
 
 from __future__ import annotations
 
-from cf_overtake.envs.native.batch import NativeBatch
+from cf_overtake.envs.native.batch import NativeBatch, PhysicsBackend
 from cf_overtake.envs.native.build import NativeBuildError
 from cf_overtake.envs.native.physics import Integrator, NativePhysics
 
-__all__ = ["Integrator", "NativeBatch", "NativeBuildError", "NativePhysics"]
+__all__ = ["Integrator", "NativeBatch", "NativeBuildError", "NativePhysics", "PhysicsBackend"]

@@ -19,6 +19,7 @@ torque per thrust), ``actuator_dynprm`` (tau). ``body_subtreemass``, ``dof_M0``,
 from __future__ import annotations
 
 import copy
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -35,7 +36,27 @@ from cf_overtake.envs.native.physics import (
     mode_code,
 )
 
-__all__ = ["NativeBatch", "BIND_FIELDS", "EXPAND_FIELDS"]
+__all__ = ["NativeBatch", "PhysicsBackend", "BIND_FIELDS", "EXPAND_FIELDS"]
+
+
+class PhysicsBackend(StrEnum):
+    """What steps the batched env's worlds (its ``physics`` argument)."""
+
+    MUJOCO = "mujoco"
+    """``mujoco.batch.Batch`` of the scene (the default)."""
+    NATIVE = "native"
+    """:class:`NativeBatch`: the compiled physics over the same state rows."""
+
+    @classmethod
+    def coerce(cls, value: PhysicsBackend | str) -> PhysicsBackend:
+        """The backend named ``value``, or a ValueError listing the backends."""
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(
+                f"unknown physics backend {value!r}; choose from {[b.value for b in cls]}"
+            ) from None
+
 
 _STATE = mujoco.mjtState
 _ROW_FIELDS = {
