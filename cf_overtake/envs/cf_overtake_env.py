@@ -22,7 +22,7 @@ from cf_overtake.envs.actions import (
 from cf_overtake.envs.attitude_controller import AttitudeController, AttitudeLoop
 from cf_overtake.envs.attitude_native import USERDATA_SIZE
 from cf_overtake.envs.core import ego_state
-from cf_overtake.envs.core_episode import step_info
+from cf_overtake.envs.core_episode import apply_conditions, episode_scenario, step_info
 from cf_overtake.envs.decorations import Decorations
 from cf_overtake.envs.downwash import DownwashModel
 from cf_overtake.envs.events import EventDetector, Events, distances
@@ -35,17 +35,16 @@ from cf_overtake.envs.realism import (
     EpisodeConditions,
     ObservationNoise,
     check_probability,
+    draw_conditions,
 )
 from cf_overtake.envs.rendering import SceneView, camera_name
 from cf_overtake.envs.rewards import RewardConfig, reward_terms
-from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
+from cf_overtake.envs.scenarios import Scenario
 from cf_overtake.params import DEFAULT_FIRMWARE, DEFAULT_PARAMS, CrazyflieParams, FirmwareParams
 
 __all__ = ["CfOvertakeEnv"]
 
 mujoco = scene.mujoco  # imported by the model module, after MUJOCO_GL is defaulted
-
-_RESET_OPTIONS = ("scenario", "jitter_m", *scenario_field_names())
 
 
 class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -313,8 +312,9 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
 
         self._scenario_spec = scenario
         self._start_jitter_m = float(start_jitter_m)
-        self._scenario = _make_scenario(
-            scenario, self._start_jitter_m, {}, np.random.default_rng(0)
+        # the scenario before the first reset (whose draw checks that it can be flown)
+        self._scenario = episode_scenario(
+            {}, scenario, self._start_jitter_m, np.random.default_rng(0), None
         )
         self._randomization = DomainRandomization.coerce(randomize)
         self._noise = ObservationNoise.coerce(obs_noise_std)
@@ -435,32 +435,20 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(_RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
-            )
-        spec = options.pop("scenario", self._scenario_spec)
-        jitter_m = options.pop("jitter_m", self._start_jitter_m)
-        if isinstance(jitter_m, bool) or not isinstance(jitter_m, int | float):
-            raise ValueError(f"reset option jitter_m must be a number (m), got {jitter_m!r}")
-        if not (math.isfinite(jitter_m) and jitter_m >= 0):
-            raise ValueError(f"reset option jitter_m must be finite and >= 0 (m), got {jitter_m!r}")
-        if "name" in options and not isinstance(options["name"], str):
-            raise ValueError(
-                f"reset option name must be a string (a label), got {options['name']!r}"
-            )
-        self._scenario = _make_scenario(spec, float(jitter_m), options, self.np_random)
-        self._check_reachable(self._scenario)
-        self._conditions = self._draw_conditions()
+        self._scenario = episode_scenario(
+            options or {}, self._scenario_spec, self._start_jitter_m, self.np_random,
+            self.params.safety_radius_m,
+        )  # fmt: skip
+        self._conditions = draw_conditions(
+            self.params, self._randomization, self._delay_range, self._nominal_delay_steps,
+            self.np_random,
+        )  # fmt: skip
         if self._randomization.active:
             self._physical_params = self._conditions.params
-            scene.set_physical_params(self._model, self._ids, self._physical_params, self._data)
-            if self._randomization.varies_rotors:
-                scene.set_rotor_gains(
-                    self._model, self._ids, self._physical_params, self._conditions.thrust_scale()
-                )
+            apply_conditions(
+                self._model, self._ids, self._conditions, self._data,
+                self._randomization.varies_rotors,
+            )  # fmt: skip
             if not self._rotor_mode:
                 self._controller.scale_gains(self._conditions.attitude_gain_scale)
 
@@ -561,40 +549,6 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._view.close()
             self._view = None
 
-    def _draw_conditions(self) -> EpisodeConditions:
-        """The episode's drone, motors, onboard gains and action delay, drawn from the
-        env's generator after the scenario (nothing is drawn for an option that is off)."""
-        params = self.params
-        motor, gains, sag = (1.0, 1.0, 1.0, 1.0), 1.0, 0.0
-        if self._randomization.active:
-            params = self._randomization.sample(self.params, self.np_random)
-            motor, gains, sag = self._randomization.sample_extra(self.np_random)
-        delay = (
-            self._delay_range.sample(self.np_random)
-            if self._delay_range is not None
-            else self._nominal_delay_steps
-        )
-        return EpisodeConditions(params, motor, gains, sag, delay, self.params)  # type: ignore[arg-type]
-
-    def _check_reachable(self, scenario: Scenario) -> None:
-        """Refuse an episode that is lost before it starts: a start inside the other
-        drone's keep-out, or the other drone parked with the target inside its keep-out."""
-        keep_out = self.params.safety_radius_m
-        start_gap = math.dist(scenario.start_m, scenario.obstacle_start_m)
-        if start_gap < keep_out:
-            raise ValueError(
-                f"scenario {scenario.name!r}: the start {scenario.start_m} is {start_gap:.3f} m "
-                f"from the other drone, inside its keep-out 3d = {keep_out:.3f} m (the episode "
-                "would begin in collision): move start_m or obstacle_start_m"
-            )
-        end_gap = math.dist(scenario.target_m, scenario.obstacle_end_m)
-        if end_gap < keep_out:
-            raise ValueError(
-                f"scenario {scenario.name!r}: the other drone parks at {scenario.obstacle_end_m}, "
-                f"{end_gap:.3f} m from the target, inside its keep-out 3d = {keep_out:.3f} m "
-                "(the target cannot be reached): move target_m or the obstacle's path"
-            )
-
     # ------------------------------------------------------------------ physics
     def _actuate(self, action: np.ndarray) -> list[float]:
         """Run the physics for one control step; return the mean rotor speeds (RPM, 4)."""
@@ -632,19 +586,6 @@ class CfOvertakeEnv(gym.Env[np.ndarray, np.ndarray]):
         measured = self._measure(state, obstacle_pos, obstacle_vel)
         ego, pos, vel = self._observation_delay.push(measured)
         return build_observation(ego, self._target_list, pos, vel, self._prev_action)
-
-
-def _make_scenario(
-    spec: str | Scenario, jitter_m: float, overrides: dict[str, Any], rng: np.random.Generator
-) -> Scenario:
-    if isinstance(spec, Scenario):
-        return spec.with_overrides(**overrides) if overrides else spec
-    if isinstance(spec, str):
-        overrides = dict(overrides)
-        label = overrides.pop("name", None)  # make_scenario's own first argument is the name
-        scenario = make_scenario(spec, rng, jitter_m=jitter_m, **overrides)
-        return scenario if label is None else scenario.with_overrides(name=label)
-    raise TypeError(f"scenario must be a name or a Scenario, got {spec!r}")
 
 
 def _control_mode(control: str | ControlMode) -> ControlMode:

@@ -53,6 +53,7 @@ __all__ = [
     "ObservationNoise",
     "DelayLine",
     "check_probability",
+    "draw_conditions",
 ]
 
 DEFAULT_MOTOR_TIME_CONSTANT_S = 0.0
@@ -315,6 +316,30 @@ class EpisodeConditions:
             "battery_sag_per_s": float(self.battery_sag_per_s),
             "action_delay_steps": int(self.action_delay_steps),
         }
+
+
+def draw_conditions(
+    nominal: CrazyflieParams,
+    randomization: DomainRandomization,
+    delay_range: DelayRange | None,
+    nominal_delay_steps: int,
+    rng: np.random.Generator,
+) -> EpisodeConditions:
+    """One episode's drone, motors, onboard gains and action delay, drawn from ``rng`` in
+    that order (nothing is drawn for an option that is off).
+
+    :param nominal: the nominal drone.
+    :param randomization: what is randomised.
+    :param delay_range: the action delay's range, or None for ``nominal_delay_steps``.
+    :param nominal_delay_steps: the action delay without a range (control steps).
+    """
+    params = nominal
+    motor, gains, sag = (1.0, 1.0, 1.0, 1.0), 1.0, 0.0
+    if randomization.active:
+        params = randomization.sample(nominal, rng)
+        motor, gains, sag = randomization.sample_extra(rng)
+    delay = delay_range.sample(rng) if delay_range is not None else nominal_delay_steps
+    return EpisodeConditions(params, motor, gains, sag, delay, nominal)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,6 @@ observation at once, the last one in ``info["final_obs"]``, its info in
 from __future__ import annotations
 
 import copy
-import inspect
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -46,10 +45,14 @@ from cf_overtake.envs.attitude_controller import (
 from cf_overtake.envs.attitude_native import USERDATA_LAYOUT, install_callback
 from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
 from cf_overtake.envs.core import ego_state
-from cf_overtake.envs.core_episode import step_info
+from cf_overtake.envs.core_episode import (
+    apply_conditions,
+    check_reset_options,
+    episode_scenario,
+    step_info,
+)
 from cf_overtake.envs.downwash import DownwashModel
 from cf_overtake.envs.events import EventDetector, Events, distances
-from cf_overtake.envs.native import NativeBatch, PhysicsBackend
 from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.realism import (
     DelayLine,
@@ -57,17 +60,17 @@ from cf_overtake.envs.realism import (
     DomainRandomization,
     EpisodeConditions,
     ObservationNoise,
+    draw_conditions,
 )
 from cf_overtake.envs.registration import MAX_EPISODE_STEPS
 from cf_overtake.envs.rewards import RewardConfig, reward_terms
-from cf_overtake.envs.scenarios import Scenario, make_scenario, scenario_field_names
+from cf_overtake.envs.scenarios import Scenario
 
 __all__ = ["CfOvertakeVectorEnv"]
 
 mujoco = scene.mujoco
 
 _ACTION_TOLERANCE = 1.0 + 1e-6
-_RESET_OPTIONS = ("scenario", "jitter_m", *scenario_field_names())
 _RANDOMISED_FIELDS = (
     "body_mass",
     "body_inertia",
@@ -100,9 +103,6 @@ class CfOvertakeVectorEnv(VectorEnv):
     :param num_envs: number of worlds N.
     :param num_threads: threads of the batch (the caller's included); None: one per
         CPU, at most N.
-    :param physics: ``"mujoco"`` (default: ``mujoco.batch.Batch``) or ``"native"`` (the
-        compiled physics of :mod:`cf_overtake.envs.native` over the same state rows,
-        equal to MuJoCo's to rounding: tests/test_native_physics.py).
     :param max_episode_steps: truncation length (control steps), as the registration's.
     :param autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (see module doc).
     :param env_kwargs: the single env's keyword arguments (scenario, control, delays,
@@ -114,7 +114,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         num_envs: int,
         *,
         num_threads: int | None = None,
-        physics: PhysicsBackend | str = PhysicsBackend.MUJOCO,
         max_episode_steps: int = MAX_EPISODE_STEPS,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **env_kwargs: Any,
@@ -128,7 +127,6 @@ class CfOvertakeVectorEnv(VectorEnv):
             raise ValueError("autoreset_mode must be 'NextStep' or 'SameStep'")
         if env_kwargs.get("render_mode") is not None:
             raise ValueError("the batched env does not render; use gym.make for videos")
-        self.physics = PhysicsBackend.coerce(physics)
         Batch = _batch_class()
         # The single env validates the arguments and holds the scene, settings and the
         # scratch MjData the contact checks run on.
@@ -150,10 +148,7 @@ class CfOvertakeVectorEnv(VectorEnv):
         self.control_dt_s = t.control_dt_s
         self._hover_rpm = self.params.hover_rpm
         self._hover_action = t.hover_action.astype(np.float64)
-        # the constructor's arguments with its defaults (validated by the template)
-        settings = inspect.signature(CfOvertakeEnv).bind(**env_kwargs)
-        settings.apply_defaults()
-        k = settings.arguments
+        k = t.config  # the constructor's arguments with its defaults (validated)
         self._scenario_spec = k["scenario"]
         self._jitter_m = float(k["start_jitter_m"])
         self._randomization = DomainRandomization.coerce(k["randomize"])
@@ -177,17 +172,11 @@ class CfOvertakeVectorEnv(VectorEnv):
         model = t.model
         ids = scene.SceneIds.of(model)
         self._ids = ids
+        if not self._rotor_mode:
+            install_callback()  # the batch runs the compiled PID; there is no fallback
         n = self.num_envs
         threads = num_threads if num_threads is not None else min(n, os.cpu_count() or 1)
-        match self.physics:
-            case PhysicsBackend.MUJOCO:
-                if not self._rotor_mode:
-                    install_callback()  # the batch runs the compiled PID; no fallback
-                self._batch = Batch(model, n, int(threads))
-            case PhysicsBackend.NATIVE:  # the same rows and PID, integrated in C
-                self._batch = NativeBatch(model, n, int(threads), control=self.control)
-            case other:  # pragma: no cover - coerce() admits only the above
-                raise ValueError(f"unknown physics backend {other!r}")
+        self._batch = Batch(model, n, int(threads))
         b = self._batch
         self._qpos, self._qvel, self._act = b.bind("qpos"), b.bind("qvel"), b.bind("act")
         self._ctrl, self._mocap = b.bind("ctrl"), b.bind("mocap_pos")
@@ -258,8 +247,7 @@ class CfOvertakeVectorEnv(VectorEnv):
 
     @property
     def batch(self) -> Any:
-        """The ``mujoco.batch.Batch`` of the worlds (a :class:`NativeBatch` with
-        ``physics="native"``)."""
+        """The ``mujoco.batch.Batch`` of the worlds."""
         return self._batch
 
     # ------------------------------------------------------------------ gym API
@@ -290,11 +278,7 @@ class CfOvertakeVectorEnv(VectorEnv):
                 raise ValueError(f"seed must be an int or {self.num_envs} seeds, got {seed!r}")
             for i in worlds:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-        unknown = set(options) - set(_RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; choose from {list(_RESET_OPTIONS)}"
-            )
+        check_reset_options(options)
         obs = np.zeros((self.num_envs, *self.single_observation_space.shape), np.float32)
         obs[worlds] = self._reset_worlds(worlds, options)
         self._needs_reset[worlds] = False
@@ -367,14 +351,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._template.close()
 
     # ------------------------------------------------------------------ reset
-    def _scenario_for(self, i: int, options: Mapping[str, Any]) -> Scenario:
-        overrides = dict(options)
-        spec = overrides.pop("scenario", self._scenario_spec)
-        jitter_m = float(overrides.pop("jitter_m", self._jitter_m))
-        if isinstance(spec, Scenario):
-            return spec.with_overrides(**overrides) if overrides else spec
-        return make_scenario(spec, self._rngs[i], jitter_m=jitter_m, **overrides)
-
     def _reset_worlds(self, worlds: np.ndarray, options: Mapping[str, Any]) -> np.ndarray:
         """Reset the worlds ``worlds`` as the single env's reset does; return the
         observations of all worlds (N, 26), valid for ``worlds``."""
@@ -383,18 +359,23 @@ class CfOvertakeVectorEnv(VectorEnv):
         # is ~100x cheaper than Batch.reset on a few worlds)
         self._state[worlds] = self._default_state
         for i in worlds:
-            scenario = self._scenario_for(int(i), options)
+            rng = self._rngs[i]
+            scenario = episode_scenario(
+                options, self._scenario_spec, self._jitter_m, rng, self.params.safety_radius_m
+            )
             if type(scenario).obstacle_state is not Scenario.obstacle_state:
                 raise TypeError("the batched env computes the obstacle path of Scenario only")
             self._scenarios[i] = scenario
-            conditions = self._draw_conditions(int(i))
+            conditions = draw_conditions(
+                self.params, self._randomization, self._delay_range, self._action_delay_steps, rng
+            )
             self._conditions[i] = conditions
             self._delay[i] = conditions.action_delay_steps
             if self._randomised:
-                params = conditions.params
-                scene.set_physical_params(self._scratch_model, ids, params, self._scratch)
-                if self._randomization.varies_rotors:
-                    scene.set_rotor_gains(self._scratch_model, ids, params, conditions.motor_scale)
+                apply_conditions(
+                    self._scratch_model, ids, conditions, self._scratch,
+                    self._randomization.varies_rotors,
+                )  # fmt: skip
                 for name, values in self._randomised.items():
                     values[i] = getattr(self._scratch_model, name)
                 self._rotor_gain0[i] = self._scratch_model.actuator_gainprm[ids.actuators, 0]
@@ -430,22 +411,6 @@ class CfOvertakeVectorEnv(VectorEnv):
             measured = self._measure(int(i), state, start_pos, start_vel)
             self._observation_delay[i].reset(measured)
         return self._observe(state, start_pos, start_vel, worlds)[worlds]
-
-    def _draw_conditions(self, i: int) -> EpisodeConditions:
-        """World i's drone, motors, onboard gains and delay, drawn from its generator in
-        the single env's order."""
-        rng = self._rngs[i]
-        params = self.params
-        motor, gains, sag = (1.0, 1.0, 1.0, 1.0), 1.0, 0.0
-        if self._randomization.active:
-            params = self._randomization.sample(self.params, rng)
-            motor, gains, sag = self._randomization.sample_extra(rng)
-        delay = (
-            self._delay_range.sample(rng)
-            if self._delay_range is not None
-            else self._action_delay_steps
-        )
-        return EpisodeConditions(params, motor, gains, sag, delay, self.params)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ physics
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
