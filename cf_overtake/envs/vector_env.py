@@ -53,6 +53,7 @@ from cf_overtake.envs.core_episode import (
 )
 from cf_overtake.envs.downwash import DownwashModel
 from cf_overtake.envs.events import EventDetector, Events, distances
+from cf_overtake.envs.native import NativeBatch, PhysicsBackend
 from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.realism import (
     DelayLine,
@@ -103,6 +104,9 @@ class CfOvertakeVectorEnv(VectorEnv):
     :param num_envs: number of worlds N.
     :param num_threads: threads of the batch (the caller's included); None: one per
         CPU, at most N.
+    :param physics: ``"mujoco"`` (default: ``mujoco.batch.Batch``) or ``"native"`` (the
+        compiled physics of :mod:`cf_overtake.envs.native` over the same state rows,
+        equal to MuJoCo's to rounding: tests/test_native_physics.py).
     :param max_episode_steps: truncation length (control steps), as the registration's.
     :param autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (see module doc).
     :param env_kwargs: the single env's keyword arguments (scenario, control, delays,
@@ -114,6 +118,7 @@ class CfOvertakeVectorEnv(VectorEnv):
         num_envs: int,
         *,
         num_threads: int | None = None,
+        physics: PhysicsBackend | str = PhysicsBackend.MUJOCO,
         max_episode_steps: int = MAX_EPISODE_STEPS,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **env_kwargs: Any,
@@ -127,6 +132,7 @@ class CfOvertakeVectorEnv(VectorEnv):
             raise ValueError("autoreset_mode must be 'NextStep' or 'SameStep'")
         if env_kwargs.get("render_mode") is not None:
             raise ValueError("the batched env does not render; use gym.make for videos")
+        self.physics = PhysicsBackend.coerce(physics)
         Batch = _batch_class()
         # The single env validates the arguments and holds the scene, settings and the
         # scratch MjData the contact checks run on.
@@ -172,11 +178,17 @@ class CfOvertakeVectorEnv(VectorEnv):
         model = t.model
         ids = scene.SceneIds.of(model)
         self._ids = ids
-        if not self._rotor_mode:
-            install_callback()  # the batch runs the compiled PID; there is no fallback
         n = self.num_envs
         threads = num_threads if num_threads is not None else min(n, os.cpu_count() or 1)
-        self._batch = Batch(model, n, int(threads))
+        match self.physics:
+            case PhysicsBackend.MUJOCO:
+                if not self._rotor_mode:
+                    install_callback()  # the batch runs the compiled PID; no fallback
+                self._batch = Batch(model, n, int(threads))
+            case PhysicsBackend.NATIVE:  # the same rows and PID, integrated in C
+                self._batch = NativeBatch(model, n, int(threads), control=self.control)
+            case other:  # pragma: no cover - coerce() admits only the above
+                raise ValueError(f"unknown physics backend {other!r}")
         b = self._batch
         self._qpos, self._qvel, self._act = b.bind("qpos"), b.bind("qvel"), b.bind("act")
         self._ctrl, self._mocap = b.bind("ctrl"), b.bind("mocap_pos")
@@ -247,7 +259,8 @@ class CfOvertakeVectorEnv(VectorEnv):
 
     @property
     def batch(self) -> Any:
-        """The ``mujoco.batch.Batch`` of the worlds."""
+        """The ``mujoco.batch.Batch`` of the worlds (a :class:`NativeBatch` with
+        ``physics="native"``)."""
         return self._batch
 
     # ------------------------------------------------------------------ gym API
