@@ -3,8 +3,13 @@
 * one process through ``gym.make`` (wrappers included, resets excluded from the clock),
   in rotor-speed and in attitude mode;
 * ``gym.make_vec(..., vectorization_mode="async")`` over processes (resets included);
-* the native batched env (:mod:`cf_overtake.envs.vector_env`) at 1 / 64 / 1,024 worlds
-  in both modes (autoresets included: they are part of its step).
+* the batched env (:mod:`cf_overtake.envs.vector_env`, ``vector_entry_point``) at 1 / 64
+  / 1,024 / 4,096 worlds in both modes, for each physics backend (``physics="mujoco"``:
+  MuJoCo's batch; ``"native"``: the compiled physics of :mod:`cf_overtake.envs.native`),
+  autoresets included (they are part of its step);
+* what an RL user feels: SB3 PPO training on the batched env (its SB3 adapter,
+  :mod:`cf_overtake.envs.sb3_vec_env`) for each backend, env steps per second of
+  ``learn`` end to end (rollouts, policy inference and the gradient updates).
 
 The policy is a fixed, pre-drawn sequence of actions near hover (so the cost is the
 env's, not the policy's); episodes end by the time limit or by drifting out.
@@ -25,14 +30,27 @@ from cf_overtake.envs.registration import ENV_ID, register_envs
 from cf_overtake.envs.vector_env import CfOvertakeVectorEnv
 from cf_overtake.jsonio import write_json
 
-__all__ = ["run_env_benchmark", "format_table", "DEFAULT_WORLDS"]
+__all__ = ["run_env_benchmark", "format_table", "DEFAULT_WORLDS", "PHYSICS_BACKENDS"]
 
-DEFAULT_WORLDS = (1, 64, 1024)
+DEFAULT_WORLDS = (1, 64, 1024, 4096)
 """World counts of the batched measurement."""
+PHYSICS_BACKENDS = ("mujoco", "native")
+"""Physics backends of the batched measurement (the batched env's ``physics``)."""
 _MODES = ("rotor_speeds", "attitude")
 
 _ACTION_NOISE = 0.05  # std of the normalised actions around hover (-)
 _CHECK_EVERY = 200  # steps between looks at the clock
+_LABEL_WIDTH = 44  # "batched native, rotor_speeds, 4096 worlds"
+PPO_SETTINGS: dict[str, Any] = {
+    "batch_size": 4096,
+    "n_epochs": 4,
+    "policy_kwargs": {"net_arch": [64, 64]},
+    "device": "cpu",
+    "seed": 0,
+}
+"""PPO's settings of the training measurement; a rollout is ~16,384 env steps
+(``n_steps = 16384 // worlds``, at least 8)."""
+_PPO_ROLLOUT_STEPS = 16384
 
 
 def _actions(rng: np.random.Generator, hover: np.ndarray, n: int, num_envs: int) -> np.ndarray:
@@ -83,8 +101,8 @@ def _vector(duration_s: float, num_envs: int, env_kwargs: dict[str, Any]) -> flo
     return steps * num_envs / elapsed
 
 
-def _batched(duration_s: float, num_envs: int, env_kwargs: dict[str, Any]) -> float:
-    envs = CfOvertakeVectorEnv(num_envs, **env_kwargs)
+def _batched(duration_s: float, num_envs: int, physics: str, env_kwargs: dict[str, Any]) -> float:
+    envs = CfOvertakeVectorEnv(num_envs, physics=physics, **env_kwargs)
     envs.reset(seed=0)
     n_actions = max(1, 4096 // num_envs)
     actions = _actions(np.random.default_rng(2), envs.hover_action, n_actions, num_envs)
@@ -103,11 +121,41 @@ def _batched(duration_s: float, num_envs: int, env_kwargs: dict[str, Any]) -> fl
     return steps * num_envs / elapsed
 
 
+def _ppo(
+    num_envs: int, physics: str, rollouts: int, torch_threads: int, env_kwargs: dict[str, Any]
+) -> float:
+    """Env steps per second of ``PPO.learn`` over ``rollouts`` rollouts and updates."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from cf_overtake.envs.sb3_vec_env import make_sb3_vec_env
+
+    venv = make_sb3_vec_env(num_envs, physics=physics, **env_kwargs)
+    n_steps = max(8, _PPO_ROLLOUT_STEPS // num_envs)
+    batch = min(PPO_SETTINGS["batch_size"], n_steps * num_envs)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(torch_threads)  # restored below: no process-wide side effect
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=n_steps, **{**PPO_SETTINGS, "batch_size": batch})
+        total = rollouts * n_steps * num_envs
+        start = time.perf_counter()
+        model.learn(total_timesteps=total)
+        elapsed = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(previous)
+        venv.close()
+    return model.num_timesteps / elapsed
+
+
 def run_env_benchmark(
     duration_s: float = 5.0,
     num_envs: int = 2,
     json_path: str | Path | None = None,
     worlds: tuple[int, ...] = DEFAULT_WORLDS,
+    physics: tuple[str, ...] = PHYSICS_BACKENDS,
+    ppo_worlds: int | None = 1024,
+    ppo_rollouts: int = 2,
+    torch_threads: int = 1,
     **env_kwargs: Any,
 ) -> dict[str, Any]:
     """Measure env throughput with the default settings (or ``env_kwargs``).
@@ -116,23 +164,45 @@ def run_env_benchmark(
     :param num_envs: processes of the vectorised measurement.
     :param json_path: if given, the report is also written there as JSON.
     :param worlds: world counts of the batched env (empty: skip it).
+    :param physics: physics backends of the batched env (:data:`PHYSICS_BACKENDS`).
+    :param ppo_worlds: worlds of the PPO training measurement (None: skip it).
+    :param ppo_rollouts: rollouts (and updates) it runs (:data:`PPO_SETTINGS`).
+    :param torch_threads: torch's threads during it (1: two threads spin-wait on a
+        2-core machine and starve the env's).
     :returns: ``single_steps_per_s`` (rotor speeds, or ``env_kwargs``' mode),
         ``single_attitude_steps_per_s``, ``vector_steps_per_s`` (env steps per second over
-        all processes), ``batched_steps_per_s`` ({mode: {worlds: steps/s}}),
+        all processes), ``batched_steps_per_s`` ({physics: {mode: {worlds: steps/s}}}),
+        ``ppo_steps_per_s`` ({physics: env steps/s of training}),
         ``real_time_factor`` (simulated / wall time, single process), the settings, the
         machine's cores and load average.
     """
     if not duration_s > 0:
         raise ValueError(f"duration_s must be positive seconds, got {duration_s!r}")
+    if not (isinstance(ppo_rollouts, int) and ppo_rollouts >= 1):
+        raise ValueError(f"ppo_rollouts must be a whole number >= 1, got {ppo_rollouts!r}")
     register_envs()
     load_before = os.getloadavg()
     single, dt_s = _single(duration_s, env_kwargs)
     attitude, _ = _single(duration_s, {**env_kwargs, "control": "attitude"})
     vector = _vector(duration_s, num_envs, env_kwargs)
     batched = {
-        mode: {str(n): _batched(duration_s, n, {**env_kwargs, "control": mode}) for n in worlds}
-        for mode in _MODES
+        backend: {
+            mode: {
+                str(n): _batched(duration_s, n, backend, {**env_kwargs, "control": mode})
+                for n in worlds
+            }
+            for mode in _MODES
+        }
+        for backend in physics
     }
+    ppo = (
+        {}
+        if ppo_worlds is None
+        else {
+            backend: _ppo(ppo_worlds, backend, ppo_rollouts, torch_threads, env_kwargs)
+            for backend in physics
+        }
+    )
     report = {
         "single_steps_per_s": single,
         "single_attitude_steps_per_s": attitude,
@@ -142,6 +212,14 @@ def run_env_benchmark(
         "real_time_factor": single * dt_s,
         "num_envs": num_envs,
         "worlds": list(worlds),
+        "physics": list(physics),
+        "ppo_steps_per_s": ppo,
+        "ppo": {
+            "worlds": ppo_worlds,
+            "rollouts": ppo_rollouts,
+            "torch_threads": torch_threads,
+            "settings": repr(PPO_SETTINGS),
+        },  # fmt: skip
         "duration_s": duration_s,
         "env_kwargs": {k: repr(v) for k, v in env_kwargs.items()},
         "machine": {
@@ -159,20 +237,28 @@ def run_env_benchmark(
 
 def format_table(report: dict[str, Any]) -> str:
     """The report as a short text table."""
+    w = _LABEL_WIDTH
+    ppo_worlds = report["ppo"]["worlds"]
     return "\n".join(
         [
-            f"{'CfOvertake-v0 (steps per second; load average below)':<58}",
-            f"{'single process':<30} {report['single_steps_per_s']:>12,.0f} steps/s",
-            f"{'single process, attitude':<30} "
+            "CfOvertake-v0 (steps per second; load average below)",
+            f"{'single process':<{w}} {report['single_steps_per_s']:>12,.0f} steps/s",
+            f"{'single process, attitude':<{w}} "
             f"{report['single_attitude_steps_per_s']:>12,.0f} steps/s",
-            f"{'vectorised, ' + str(report['num_envs']) + ' processes':<30} "
+            f"{'vectorised, ' + str(report['num_envs']) + ' processes':<{w}} "
             f"{report['vector_steps_per_s']:>12,.0f} steps/s",
-            f"{'real-time factor':<30} {report['real_time_factor']:>12,.0f} x",
+            f"{'real-time factor':<{w}} {report['real_time_factor']:>12,.0f} x",
             *(
-                f"{'batched, ' + mode + ', ' + n + ' worlds':<30} {rate:>12,.0f} steps/s"
-                for mode, rates in report["batched_steps_per_s"].items()
+                f"{f'batched {backend}, {mode}, {n} worlds':<{w}} {rate:>12,.0f} steps/s"
+                for backend, modes in report["batched_steps_per_s"].items()
+                for mode, rates in modes.items()
                 for n, rate in rates.items()
             ),
-            f"{'load average (1, 5, 15 min)':<30} {report['machine']['loadavg_after']}",
+            *(
+                f"{'PPO training, ' + backend + ', ' + str(ppo_worlds) + ' worlds':<{w}} "
+                f"{rate:>12,.0f} steps/s"
+                for backend, rate in report["ppo_steps_per_s"].items()
+            ),
+            f"{'load average (1, 5, 15 min)':<{w}} {report['machine']['loadavg_after']}",
         ]
     )
