@@ -101,4 +101,5 @@ def ego_state(qpos: Any, qvel: Any) -> Any:
     vx, vy, vz, wx, wy, wz = columns(qvel)
     qw, qx, qy, qz = positive_w(qw, qx, qy, qz)
     bx, by, bz = rotate_scalars(qw, -qx, -qy, -qz, vx, vy, vz)
-    return stack([px, py, pz, qw, qx, qy, qz, bx, by, bz, wx, wy, wz])
+    state = [px, py, pz, qw, qx, qy, qz, bx, by, bz, wx, wy, wz]
+    return np.stack(state, axis=1) if isinstance(px, np.ndarray) else state

@@ -52,7 +52,10 @@ class Events(NamedTuple):
 def distances(state: Any, obstacle_pos: Any, target_m: Any) -> tuple[Worlds, Worlds]:
     """Centre distances of the ego to the obstacle drone and to the target (m), of one
     world (13-state, 3, 3) or n (``(n, 13)``, ``(n, 3)``, ``(n, 3)``)."""
-    s = columns(state)
+    return _distances(columns(state), obstacle_pos, target_m)
+
+
+def _distances(s: Any, obstacle_pos: Any, target_m: Any) -> tuple[Worlds, Worlds]:
     x, y, z = s[0], s[1], s[2]
     ox, oy, oz = columns(obstacle_pos)
     tx, ty, tz = columns(target_m)
@@ -111,43 +114,47 @@ class EventDetector:
         mujoco.mj_kinematics(self._model, self._data)  # geom poses of the current qpos
         return mujoco.mj_geomDistance(self._model, self._data, geom, other, 1.0, None) <= 0.0
 
-    def _contacts(
-        self, separation: Worlds, z: Worlds, collision: Any, floor_contact: Any
-    ) -> tuple[Any, Any]:
-        """``collision`` and ``floor_contact`` with the shapes' contacts added, checked
-        only where the bounding spheres overlap and the centres alone did not decide."""
+    def _contacts_of_worlds(
+        self,
+        separation: np.ndarray,
+        z: np.ndarray,
+        collision: np.ndarray,
+        floor_contact: np.ndarray,
+    ) -> None:
+        """Add the shapes' contacts to ``collision`` and ``floor_contact`` (n worlds, in
+        place), checked only where the bounding spheres overlap and the centres alone
+        did not decide (:meth:`detect` does the same for one world)."""
         ids = self._ids
-        check_distance, check_height = ids.contact_check_distance_m, ids.floor_check_height_m
-        if self._load_world is None:
-            if not collision and separation < check_distance:
-                collision = self._touching(ids.ego_geom, ids.obstacle_geom)
-            if not floor_contact and z < check_height:
-                floor_contact = self._touching(ids.ego_geom, ids.floor_geom)
-            return collision, floor_contact
-        near_obstacle = (separation < check_distance) & ~collision
-        near_floor = (z < check_height) & ~floor_contact
+        near_obstacle = (separation < ids.contact_check_distance_m) & ~collision
+        near_floor = (z < ids.floor_check_height_m) & ~floor_contact
         for i in np.flatnonzero(near_obstacle | near_floor):
-            self._load_world(int(i))
+            self._load_world(int(i))  # type: ignore[misc]
             if near_obstacle[i]:
                 collision[i] = self._touching(ids.ego_geom, ids.obstacle_geom)
             if near_floor[i]:
                 floor_contact[i] = self._touching(ids.ego_geom, ids.floor_geom)
-        return collision, floor_contact
 
     def detect(self, state: Any, obstacle_pos: Any, target_m: Any) -> Events:
         """Events of the true ego 13-state ``state`` (floats, or ``(n, 13)``), the
         obstacle position and the target (m) (3 floats, or ``(n, 3)``)."""
         s = columns(state)
         x, y, z = s[0], s[1], s[2]
-        separation, distance = distances(state, obstacle_pos, target_m)
+        separation, distance = _distances(s, obstacle_pos, target_m)
         bound = self._bound_m
         out_of_bounds = (abs(x) > bound) | (abs(y) > bound) | (abs(z) > bound)
-        collision, floor_contact = self._contacts(
-            separation, z, separation < self._safety_radius_m, z <= 0.0
-        )
-        holding = (distance < self._success_radius_m) & (
-            norm3(s[7], s[8], s[9]) < self._success_speed_mps
-        )
+        collision = separation < self._safety_radius_m
+        floor_contact = z <= 0.0
+        near_target = distance < self._success_radius_m
+        if self._load_world is not None:
+            self._contacts_of_worlds(separation, z, collision, floor_contact)
+            holding = near_target & (norm3(s[7], s[8], s[9]) < self._success_speed_mps)
+        else:  # one world: a shape check only where the centres do not decide
+            ids = self._ids
+            if not collision and separation < ids.contact_check_distance_m:
+                collision = self._touching(ids.ego_geom, ids.obstacle_geom)
+            if not floor_contact and z < ids.floor_check_height_m:
+                floor_contact = self._touching(ids.ego_geom, ids.floor_geom)
+            holding = near_target and norm3(s[7], s[8], s[9]) < self._success_speed_mps
         self._hold = (self._hold + 1) * holding  # bools multiply as 1 / 0
         return Events(
             separation,

@@ -115,7 +115,13 @@ def stage_cost_terms(
     attitude = q[3] * (qw - 1.0) ** 2 + q[4] * qx * qx + q[5] * qy * qy + q[6] * qz * qz
     velocity = q[7] * vx * vx + q[8] * vy * vy + q[9] * vz * vz
     rate = q[10] * wx * wx + q[11] * wy * wy + q[12] * wz * wz
-    d0, d1, d2, d3 = ((u - hover_rpm) * 1e-3 for u in columns(rotor_rpm))
+    u0, u1, u2, u3 = columns(rotor_rpm)
+    d0, d1, d2, d3 = (
+        (u0 - hover_rpm) * 1e-3,
+        (u1 - hover_rpm) * 1e-3,
+        (u2 - hover_rpm) * 1e-3,
+        (u3 - hover_rpm) * 1e-3,
+    )
     control = STAGE_R_PER_KRPM2 * (d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3)
     return position, attitude, velocity, rate, control
 
