@@ -3,11 +3,10 @@
 ``start_trajectory`` to the virtual Crazyflie's high-level commander, the pieces flown
 by the obstacle drone of a two-drone world (real time).
 
-The virtual firmware does not route the memory port and the trajectory commands yet
-(``virtual_cf/firmware.py`` answers "no memories"): :class:`RoutedFirmware` adds the
-routing the way it is asked of that module, and the tests install it in the driver.
-Without it the obstacle drone flies its path as one linear go-to (tested with a link
-that reports no trajectory memory).
+The virtual firmware answers the memory port with its trajectory memory and gives port
+8's trajectory commands to the drone's high-level commander (``virtual_cf/firmware.py``).
+A drone without a trajectory memory flies its path as one linear go-to (tested with a
+link that reports no trajectory memory).
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from cf_overtake.hardware.obstacle_drone import (
     ObstacleDrone,
     PathCommands,
 )
-from cf_overtake.hardware.sim_high_level import decode_trajectory_command
 from cf_overtake.hardware.supervisor import SafetySupervisor, SupervisorConfig
 from cf_overtake.hardware.telemetry import FlightLog
 from cf_overtake.hardware.trajectory import (
@@ -37,10 +35,8 @@ from cf_overtake.hardware.trajectory import (
     obstacle_path_pieces,
     pack_pieces,
 )
-from cf_overtake.hardware.trajectory_memory import TrajectoryMemoryPort
 from cf_overtake.hardware.two_drone_world import EGO, OBSTACLE, TwoDroneWorldConfig
 from cf_overtake.hardware.virtual_cf import driver
-from cf_overtake.hardware.virtual_cf.firmware import Port, VirtualFirmware
 
 BASE = make_scenario("overtake")
 _u = np.subtract(BASE.target_m, BASE.start_m)
@@ -52,34 +48,6 @@ SCENARIO = BASE.with_overrides(
 """The overtake's obstacle path moved 0.45 m sideways: the straight-flying test policy
 passes it (the path, its timing and speed are the overtake's)."""
 FAST = FlightConfig(settle_s=0.5, policy_timeout_s=10.0, arm_wait_s=0.5)
-
-
-class RoutedFirmware(VirtualFirmware):
-    """The virtual firmware with its memory port answered by a
-    :class:`TrajectoryMemoryPort` and port 8's trajectory commands given to the drone's
-    high-level commander (what ``virtual_cf/firmware.py`` is asked to do)."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.memory_port = TrajectoryMemoryPort(self.drone.fw.high_level)
-
-    def _handle(self, port: int, channel: int, data: bytes):
-        if port == Port.MEM:
-            return [(Port.MEM, c, d) for c, d in self.memory_port.handle(channel, data)]
-        message = decode_trajectory_command(data) if port == Port.SETPOINT_HL else None
-        if message is None:
-            return super()._handle(port, channel, data)
-        commander = self.drone.fw.high_level
-        if message[0] == "define_trajectory":
-            commander.define_trajectory(*message[1:])
-        elif not self.drone.fw.shutdown:
-            commander.start_trajectory(self.drone.t, *message[1:])
-        return []
-
-
-@pytest.fixture
-def routed(monkeypatch):
-    monkeypatch.setattr(driver, "VirtualFirmware", RoutedFirmware)
 
 
 def _fly_two(tmp_path: Path, scenario, config: ObstacleConfig):
@@ -104,7 +72,6 @@ def _fly_two(tmp_path: Path, scenario, config: ObstacleConfig):
 
 
 @pytest.mark.slow
-@pytest.mark.usefixtures("routed")
 def test_the_obstacle_flies_its_uploaded_path_through_cflib_and_both_land(
     tmp_path: Path,
 ) -> None:

@@ -122,8 +122,10 @@ class SimFirmware:
     :class:`~cf_overtake.hardware.conversions.AttitudeSetpoint` (cflib's arguments), or
     a high-level command ``("takeoff", height_m, duration_s)``, ``("land", height_m,
     duration_s)``, ``("go_to", (x, y, z) m, duration_s, relative, linear)``,
-    ``("hl_stop",)``; from an on-board app (:mod:`~cf_overtake.hardware.virtual_cf`):
-    an :class:`AppSetpoint`, ``"relax"`` (``commanderRelaxPriority``: the app lets go).
+    ``("hl_stop",)``, ``("define_trajectory", id, location, type, offset, n_pieces)``,
+    ``("start_trajectory", id, time_scale, relative, reversed)``; from an on-board app
+    (:mod:`~cf_overtake.hardware.virtual_cf`): an :class:`AppSetpoint`, ``"relax"``
+    (``commanderRelaxPriority``: the app lets go).
 
     :param params: the nominal parameters, of the onboard position controller.
     """
@@ -200,6 +202,10 @@ class SimFirmware:
                 self.high_level.go_to(t_s, goal_m, float(duration_s), relative, linear)
             case ("hl_stop",):
                 self.high_level.stop()
+            case ("define_trajectory", *description):
+                self.high_level.define_trajectory(*description)
+            case ("start_trajectory", *how) if not self.shutdown:
+                self.high_level.start_trajectory(t_s, *how)
             case "watchdog":
                 self.watchdog_fed_s = t_s
 

@@ -13,7 +13,8 @@ LINKCTRL 15  0 echo    the same bytes back (cflib's latency ping)
              1 source  "Bitcraze Crazyflie" (cflib then asks for the protocol version)
 PLATFORM 13  1 version [0] -> [0, protocol version 12]
              2 app     app-channel packets to the on-board app (with one; no answer)
-MEM 4        0 info    [1] -> [1, 0]: no memories
+MEM 4        0/1/2     the trajectory memory, the only one (id 0, type 0x12, 4096 bytes):
+                       info, read, write (:mod:`~cf_overtake.hardware.trajectory_memory`)
 PARAM 2      0 TOC     v2 info / items (type byte, read-only flag 0x40)
              1 read    [id] -> [id, 0, value]
              2 write   [id, value] -> the value set, echoed
@@ -24,7 +25,9 @@ LOG 5        0 TOC     v2 info (+ 16 blocks, 128 operations) / items (type codes
 COMMANDER 3  0 rpyt    ``<fffH`` roll, -pitch (cflib's sign), yaw rate, thrust
 GENERIC 7    0 / 1     type 0: stop setpoint / meta 0: notify setpoint stop
 SETPOINT_HL  0         ``COMMAND_TAKEOFF_2`` ``<BBff?f``, ``COMMAND_LAND_2`` ``<BBff?f``,
-8                      ``COMMAND_GO_TO_2`` ``<BBBBfffff``, ``COMMAND_STOP`` ``<BB``
+8                      ``COMMAND_GO_TO_2`` ``<BBBBfffff``, ``COMMAND_STOP`` ``<BB``,
+                       ``COMMAND_DEFINE_TRAJECTORY`` ``<BBBBIB``,
+                       ``COMMAND_START_TRAJECTORY(_2)`` ``<BBBBBf`` / ``<BBBBBBf``
                        (:mod:`~cf_overtake.hardware.sim_high_level`); no answer
 SUPERVISOR 9 0 info    [0x0C] -> [0x8C, bitfield uint16 LE]
              1 command [0x01, arm] -> [0x81, success, is armed]; [0x03] emergency stop;
@@ -58,7 +61,8 @@ import numpy as np
 from cf_overtake import quaternion as quat
 from cf_overtake.hardware.conversions import STATE_ESTIMATE_VARIABLES, AttitudeSetpoint
 from cf_overtake.hardware.sim_drone import AppSetpoint, SimDrone
-from cf_overtake.hardware.sim_high_level import HL_COMMAND
+from cf_overtake.hardware.sim_high_level import HL_COMMAND, decode_trajectory_command
+from cf_overtake.hardware.trajectory_memory import TrajectoryMemoryPort
 from cf_overtake.hardware.virtual_cf.toc import LogVariable, Parameter, Toc, log_format
 
 __all__ = ["VirtualFirmware", "FirmwareOptions", "Packet", "PROTOCOL_VERSION", "Port"]
@@ -150,6 +154,7 @@ class VirtualFirmware:
         self._outbox: list[Packet] = []
         self.options = options or FirmwareOptions()
         self.counters = _Counters()
+        self.memory = TrajectoryMemoryPort(drone.fw.high_level)
         self.history: list[tuple[float, np.ndarray, bool]] = []
         self._next_history_s = 0.0
         self._estimate: tuple[float, dict[str, int]] | None = None
@@ -322,8 +327,8 @@ class VirtualFirmware:
             case Port.PLATFORM if channel == APP_CHANNEL and self.app is not None:
                 self.app.push_packet(data)
                 return []
-            case Port.MEM if channel == 0 and data[:1] == b"\x01":
-                return [(Port.MEM, 0, bytes([1, 0]))]
+            case Port.MEM:
+                return [(Port.MEM, c, d) for c, d in self.memory.handle(channel, data)]
             case Port.PARAM:
                 return self._param(channel, data)
             case Port.LOG:
@@ -363,6 +368,8 @@ class VirtualFirmware:
                 )
             case c if c == HL_COMMAND["stop"]:
                 self.drone.fw.receive(t, ("hl_stop",))
+            case _ if (message := decode_trajectory_command(data)) is not None:
+                self.drone.fw.receive(t, message)  # define / start a trajectory
 
     def _linkctrl(self, channel: int, data: bytes) -> list[Packet]:
         if channel == 0:
