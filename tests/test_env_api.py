@@ -188,9 +188,14 @@ def test_async_vector_env_runs() -> None:
 def test_benchmark_report_has_its_keys(tmp_path) -> None:
     from cf_overtake.envs.benchmark import format_table, run_env_benchmark
 
-    report = run_env_benchmark(duration_s=0.1, json_path=tmp_path / "env.json")
+    report = run_env_benchmark(
+        duration_s=0.1, worlds=(1, 64), ppo_worlds=16, json_path=tmp_path / "env.json"
+    )
     for key in ("single_steps_per_s", "vector_steps_per_s", "real_time_factor"):
         assert report[key] > 0
     assert report["real_time_factor"] == pytest.approx(report["single_steps_per_s"] * 0.02)
     assert "steps/s" in format_table(report)
     assert (tmp_path / "env.json").stat().st_size > 0
+    for backend in ("mujoco", "native"):
+        assert set(report["batched_steps_per_s"][backend]["rotor_speeds"]) >= {"1", "64"}
+        assert report["ppo_steps_per_s"][backend] > 0
