@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--robust",
         action="store_true",
         help="the conditions of a real flight over the whole task space, a privileged "
-        "teacher, six remembered steps (docs/student.md §8; work in progress)",
+        "teacher, six remembered steps (docs/student.md §8, §10: the shipped students)",
     )
     p.add_argument(
         "--large",

@@ -339,9 +339,10 @@ def quick_config(**overrides: Any) -> DistillConfig:
 def robust_config(**overrides: Any) -> DistillConfig:
     """The student for the conditions of a real flight (``--robust``, docs/student.md
     §8): rollouts and evaluation under :data:`TRAINING_ENV_OPTIONS` over the whole task
-    space, a privileged teacher, six remembered steps. Work in progress: a 5-iteration
-    run of it stayed far below the expert (docs/student.md §8); the shipped students are
-    the default run's."""
+    space, a privileged teacher, six remembered steps. The shipped students are runs of
+    it with more iterations and ``mixed`` in the scenarios (docs/student.md §10: 12
+    iterations of 117 episodes); with its own 10 iterations of 90 episodes over ``full``
+    the students stay below the expert on ``mixed``."""
     base = DistillConfig(
         env_options=copy.deepcopy(TRAINING_ENV_OPTIONS), scenarios=ROBUST_SCENARIOS,
         privileged_teacher=True, history_steps=6, validation_scenarios=("full",),
