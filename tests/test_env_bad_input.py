@@ -85,7 +85,7 @@ def test_the_named_scenarios_are_not_refused() -> None:
 def test_gymnasium_record_video_records_an_episode(tmp_path: Path) -> None:
     env = gym.make("CfOvertake-v0", render_mode="rgb_array", width=96, height=64,
                    max_episode_steps=15)  # fmt: skip
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda _: True,
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True,
                                    disable_logger=True)  # fmt: skip
     env.reset(seed=0)
     hover = env.unwrapped.hover_action
@@ -93,6 +93,6 @@ def test_gymnasium_record_video_records_an_episode(tmp_path: Path) -> None:
     while not (terminated or truncated):
         _, _, terminated, truncated, _ = env.step(hover)
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
     assert np.isfinite(hover).all()
