@@ -23,6 +23,7 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -141,6 +142,24 @@ class _NoInterrupts:
             signal.signal(signal.SIGINT, self._previous)
 
 
+@contextlib.contextmanager
+def _log_saved(
+    log: FlightLog, out_dir: str | None, live: LiveView, saved: dict[str, str]
+) -> Iterator[None]:
+    """The flight's log saved however the block ends, its files put in ``saved``: on
+    Ctrl-C first, then :class:`FlightInterrupted`; otherwise after the block."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        live.close()
+        log.metadata["interrupted"] = 1
+        saved.update(_save_log(log, out_dir))
+        raise FlightInterrupted(Path(saved["npz"]) if saved else None) from None
+    finally:
+        if not saved and len(log):
+            saved.update(_save_log(log, out_dir))
+
+
 def _save_log(log: FlightLog, out_dir: str | None) -> dict[str, str]:
     if out_dir is None:
         return {}
@@ -167,36 +186,27 @@ def run_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     start = time.monotonic()
     saved: dict[str, str] = {}
     radio: dict[str, dict[str, float]] = {}
-    try:
-        with contextlib.ExitStack() as links:
-            links.enter_context(link)
-            if obstacle_link is not None:
-                links.enter_context(obstacle_link)
-            opened_s = time.monotonic()
-            policy = _load_policy(args, config)
-            config = replace(config, control=policy_control(policy, args.control))
-            obstacle = _obstacle_drone(obstacle_link, scenario, config, log)
-            result = fly(link, policy, scenario, config, live=live, log=log, obstacle=obstacle)
-            radio["ego"] = _link_figures(link, opened_s)
-            if obstacle_link is not None:
-                radio["obstacle"] = _link_figures(obstacle_link, opened_s)
-            if isinstance(link, SimLink):  # --sim --fast: let the drone settle
-                try:
-                    link.run_for(1.0)
-                except SimulationUnstableError as diverged:
-                    result.outcome, result.reason = Outcome.SIM_UNSTABLE, str(diverged)
-            for one in (link, obstacle_link):  # a virtual Crazyflie's physics gave way:
-                diverged = _virtual_divergence(one)  # its link went silent, but that is
-                if diverged:  # not what ended the flight
-                    result.outcome, result.reason = Outcome.SIM_UNSTABLE, diverged
-    except KeyboardInterrupt:
-        live.close()
-        log.metadata["interrupted"] = 1
-        saved = _save_log(log, args.out_dir)
-        raise FlightInterrupted(Path(saved["npz"]) if saved else None) from None
-    finally:
-        if not saved and len(log):
-            saved = _save_log(log, args.out_dir)
+    with _log_saved(log, args.out_dir, live, saved), contextlib.ExitStack() as links:
+        links.enter_context(link)
+        if obstacle_link is not None:
+            links.enter_context(obstacle_link)
+        opened_s = time.monotonic()
+        policy = _load_policy(args, config)
+        config = replace(config, control=policy_control(policy, args.control))
+        obstacle = _obstacle_drone(obstacle_link, scenario, config, log)
+        result = fly(link, policy, scenario, config, live=live, log=log, obstacle=obstacle)
+        radio["ego"] = _link_figures(link, opened_s)
+        if obstacle_link is not None:
+            radio["obstacle"] = _link_figures(obstacle_link, opened_s)
+        if isinstance(link, SimLink):  # --sim --fast: let the drone settle
+            try:
+                link.run_for(1.0)
+            except SimulationUnstableError as diverged:
+                result.outcome, result.reason = Outcome.SIM_UNSTABLE, str(diverged)
+        for one in (link, obstacle_link):  # a virtual Crazyflie's physics gave way:
+            diverged = _virtual_divergence(one)  # its link went silent, but that is
+            if diverged:  # not what ended the flight
+                result.outcome, result.reason = Outcome.SIM_UNSTABLE, diverged
     summary = {
         "mode": "sim" if args.sim else "radio",
         "obstacle": "drone" if obstacle_link is not None else "planned",
@@ -259,7 +269,7 @@ def run_onboard_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
     log = FlightLog()
     start = time.monotonic()
     saved: dict[str, str] = {}
-    try:
+    with _log_saved(log, args.out_dir, live, saved):
         try:
             connection.link.open()
         except NoRadioError as exc:
@@ -275,14 +285,6 @@ def run_onboard_flight(args: FlyArgs) -> tuple[FlightResult, dict[str, Any]]:
         diverged = _virtual_divergence(connection.link)
         if diverged:
             result.outcome, result.reason = Outcome.SIM_UNSTABLE, diverged
-    except KeyboardInterrupt:
-        live.close()
-        log.metadata["interrupted"] = 1
-        saved = _save_log(log, args.out_dir)
-        raise FlightInterrupted(Path(saved["npz"]) if saved else None) from None
-    finally:
-        if not saved and len(log):
-            saved = _save_log(log, args.out_dir)
     touchdown = connection.touchdown_speed_mps
     summary = {
         "mode": "sim" if args.sim else "radio",
