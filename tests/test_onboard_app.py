@@ -27,6 +27,8 @@ from cf_overtake.onboard.app import (
     export_app,
 )
 from cf_overtake.onboard.host import find_compiler
+from cf_overtake.onboard.host_app import MODE_ABS, MODE_DISABLE, MODE_VELOCITY
+from cf_overtake.onboard.host_app import _Setpoint as Setpoint
 
 pytestmark = pytest.mark.skipif(
     find_compiler("gcc") is None,
@@ -35,27 +37,6 @@ pytestmark = pytest.mark.skipif(
 
 PERIOD_MS = 20
 IDLE, TAKEOFF, POLICY, HOLD, LAND, DONE = range(6)
-MODE_DISABLE, MODE_ABS, MODE_VELOCITY = range(3)
-
-
-class _Attitude(ctypes.Structure):
-    _fields_ = [("timestamp", ctypes.c_uint32)] + [(n, ctypes.c_float) for n in "rpy"]
-
-
-class _Point(ctypes.Structure):
-    _fields_ = [("timestamp", ctypes.c_uint32)] + [(n, ctypes.c_float) for n in "xyz"]
-
-
-class _Setpoint(ctypes.Structure):
-    _fields_ = [
-        ("timestamp", ctypes.c_uint32),
-        ("attitude", _Attitude),
-        ("attitudeRate", _Attitude),
-        ("thrust", ctypes.c_float),
-        ("position", _Point),
-        ("velocity", _Point),
-        ("mode", ctypes.c_int * 7),  # x y z roll pitch yaw quat
-    ]
 
 
 class App:
@@ -66,7 +47,7 @@ class App:
         self.lib.cfo_host_run.argtypes = [ctypes.c_uint32]
         self.lib.cfo_host_run.restype = ctypes.c_uint32
         self.estimate = (ctypes.c_float * 16).in_dll(self.lib, "cfo_host_estimate")
-        self.setpoint = _Setpoint.in_dll(self.lib, "cfo_host_setpoint")
+        self.setpoint = Setpoint.in_dll(self.lib, "cfo_host_setpoint")
         self.relaxed = ctypes.c_uint32.in_dll(self.lib, "cfo_host_relaxed")
         params, logs = (ctypes.c_void_p * 8)(), (ctypes.c_void_p * 8)()
         assert self.lib.cfo_host_param_cfo(params, None, None) == 5
