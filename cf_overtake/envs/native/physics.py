@@ -87,26 +87,18 @@ class Integrator(StrEnum):
     forces held over the substep; the quaternion renormalised after each substep."""
 
 
+_INTEGRATOR_CODES = {Integrator.EULER: 0, Integrator.RK4: 1}
+_MODE_CODES = {ControlMode.ROTOR_SPEEDS: 0, ControlMode.ATTITUDE: 1}
+
+
 def integrator_code(integrator: Integrator | str) -> int:
-    """The C enum of an integrator."""
-    match Integrator(integrator):
-        case Integrator.EULER:
-            return 0
-        case Integrator.RK4:
-            return 1
-        case other:  # pragma: no cover - exhaustive
-            raise ValueError(f"unknown integrator {other!r}; choose from {list(Integrator)}")
+    """The C enum of an integrator (ValueError: not an :class:`Integrator`)."""
+    return _INTEGRATOR_CODES[Integrator(integrator)]
 
 
 def mode_code(control: ControlMode | str) -> int:
-    """The C enum of a control mode."""
-    match ControlMode(control):
-        case ControlMode.ROTOR_SPEEDS:
-            return 0
-        case ControlMode.ATTITUDE:
-            return 1
-        case other:  # pragma: no cover - exhaustive
-            raise ValueError(f"unknown control mode {other!r}; choose from {list(ControlMode)}")
+    """The C enum of a control mode (ValueError: not a :class:`ControlMode`)."""
+    return _MODE_CODES[ControlMode(control)]
 
 
 def default_threads() -> int:
