@@ -100,9 +100,10 @@ def test_bad_observations_and_mismatched_envs_raise(saved_student: Path) -> None
     with pytest.raises(ValueError, match="26 finite"):
         policy.act(np.zeros(25, np.float32))
     bad = np.zeros(OBS_SIZE, np.float32)
-    bad[3] = np.nan
-    with pytest.raises(ValueError, match="26 finite"):
-        policy.act(bad)
+    for value in (np.nan, np.inf, -np.inf):
+        bad[3] = value
+        with pytest.raises(ValueError, match="26 finite"):
+            policy.act(bad)
     with pytest.raises(ValueError, match="control mode"):
         load_student_policy(saved_student, {"control": "attitude"})
     with pytest.raises(ValueError, match="unknown student option"):

@@ -143,6 +143,18 @@ def test_the_policy_remembers_and_forgets_at_reset(history_student):
     assert not np.allclose(fresh, acts[-1], atol=1e-4)
 
 
+def test_the_batch_1_path_gives_exactly_the_actions_of_the_extended_input(history_student):
+    """``StudentNetwork.step`` writes the features and the past into the first layer's
+    input itself; it must act exactly as the network on ``ObservationHistory.push``."""
+    network, _ = read_student(history_student)
+    episode = _episode(25, 5)
+    pushed, fused = ObservationHistory(H), ObservationHistory(H)
+    for o in episode:
+        expected = network(pushed.push(o))
+        np.testing.assert_array_equal(network.step(o.tolist(), fused), expected)
+    np.testing.assert_array_equal(fused.push(episode[0]), pushed.push(episode[0]))
+
+
 def test_a_description_whose_history_does_not_fit_the_weights_is_refused(history_student, tmp_path):
     with zipfile.ZipFile(history_student) as src:
         members = {n: src.read(n) for n in src.namelist()}

@@ -30,7 +30,7 @@ index feature (heading frame: x forward, y left, z up; origin ego)  unit
 ===== ============================================================= =====
 
 Three implementations, tested against each other: plain floats for one observation
-(:func:`canonical_features`, ~3 us), NumPy for a batch
+(:func:`canonical_features` / :func:`canonical_feature_list`, ~2 us), NumPy for a batch
 (:func:`canonical_features_batch`) and torch inside the SB3 policy
 (:func:`cf_overtake.policies.student_network.canonical_features_torch`).
 """
@@ -50,6 +50,7 @@ __all__ = [
     "WALL_RANGE_M",
     "BOUND_M",
     "canonical_features",
+    "canonical_feature_list",
     "canonical_features_batch",
 ]
 
@@ -81,6 +82,12 @@ def canonical_features(obs: np.ndarray) -> np.ndarray:
     o = obs.tolist()
     if len(o) != OBS_SIZE:
         raise ValueError(f"observation must have {OBS_SIZE} entries, got {len(o)}")
+    return np.array(canonical_feature_list(o), dtype=np.float32)
+
+
+def canonical_feature_list(o: list[float]) -> list[float]:
+    """The canonical features (30 floats) of one observation given as 26 floats (the
+    student's batch-1 path writes them straight into its input buffer)."""
     px, py, pz, tx, ty, tz, w, x, y, z = o[0:10]
     # Body axes in the world frame (columns 1 and 3 of S(q)).
     bxx, bxy, bxz = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)
@@ -100,7 +107,7 @@ def canonical_features(obs: np.ndarray) -> np.ndarray:
         _clip_wall(pz), _clip_wall(b - pz),
         _clip_wall(b - px), _clip_wall(b + px), _clip_wall(b - py), _clip_wall(b + py),
     ]  # fmt: skip
-    return np.array(features, dtype=np.float32)
+    return features
 
 
 def canonical_features_batch(obs: np.ndarray) -> np.ndarray:

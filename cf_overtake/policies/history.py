@@ -40,6 +40,7 @@ __all__ = [
     "extended_size",
     "check_history_steps",
     "history_block",
+    "block_of",
     "stack_history",
     "pad_history",
     "ObservationHistory",
@@ -76,6 +77,13 @@ def extended_size(history_steps: int) -> int:
 def history_block(observations: np.ndarray) -> np.ndarray:
     """The block (..., 10) of observations (..., 26)."""
     return np.asarray(observations)[..., HISTORY_SOURCE]
+
+
+def block_of(observation: list[float]) -> list[float]:
+    """The block (10 floats) of one observation given as 26 floats (:func:`history_block`
+    on plain floats, for the batch-1 path)."""
+    o = observation
+    return o[OBS_VEL] + o[OBS_RATE] + o[OBS_PREV_ACTION]
 
 
 def pad_history(observation: np.ndarray, history_steps: int) -> np.ndarray:
@@ -153,6 +161,21 @@ class ObservationHistory:
         past[3:6] = obs[OBS_RATE]
         past[6:10] = obs[OBS_PREV_ACTION]
         return out
+
+    def push_into(self, out: np.ndarray, block: list[float]) -> None:
+        """:meth:`push` without its allocations: write the past (10 H, the extended
+        input's entries after the observation) into ``out``, then remember ``block``.
+
+        :param out: where the past goes (float32, 10 H): the student's input buffer.
+        :param block: this step's own block (10 floats: :func:`block_of`).
+        """
+        past = self._past
+        if not self._started:
+            past[:] = block * self.history_steps
+            self._started = True
+        out[:] = past
+        past[HISTORY_BLOCK:] = past[:-HISTORY_BLOCK]
+        past[:HISTORY_BLOCK] = block
 
     def copy(self) -> ObservationHistory:
         """An independent copy (to roll the student out on predictions)."""

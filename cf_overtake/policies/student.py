@@ -28,12 +28,14 @@ from cf_overtake.params import DEFAULT_PARAMS, CrazyflieParams
 from cf_overtake.policies.base import Policy, PolicyDiagnostics
 from cf_overtake.policies.canonical import (
     CANONICAL_SIZE,
+    canonical_feature_list,
     canonical_features,
     canonical_features_batch,
 )
 from cf_overtake.policies.history import (
     HISTORY_BLOCK,
     ObservationHistory,
+    block_of,
     check_history_steps,
     extended_size,
     pad_history,
@@ -103,6 +105,8 @@ class StudentNetwork:
         object.__setattr__(self, "biases", bs)
         # Preallocated outputs of every layer: the batch-1 path allocates only its result.
         object.__setattr__(self, "_buffers", tuple(np.empty(w.shape[0], np.float32) for w in ws))
+        object.__setattr__(self, "_input", np.empty(self.input_size, np.float32))
+        object.__setattr__(self, "_n_features", FEATURE_SIZES[self.features])
 
     @property
     def input_size(self) -> int:
@@ -205,29 +209,50 @@ class StudentNetwork:
         return network
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (float32, 4) of one observation (float32, 26); a new array every call.
+        """Actions (float32, 4) of one (extended) observation (float32, 26 + 10 H); a
+        new array every call."""
+        if self.features == "canonical" or self.history_steps:
+            obs = self._features(obs)
+        return self._layers(obs)
+
+    def step(self, observation: list[float], history: ObservationHistory) -> np.ndarray:
+        """Actions (float32, 4) of one bare observation (26 floats) of a flight whose
+        past ``history`` holds (and is advanced): the same actions as
+        ``self(history.push(obs))``, with the features and the past written straight
+        into the first layer's preallocated input (the policy's batch-1 path).
+        """
+        x, n = self._input, self._n_features  # type: ignore[attr-defined]
+        if self.features == "canonical":
+            x[:n] = canonical_feature_list(observation)
+        else:
+            x[:n] = observation
+        if self.history_steps:
+            history.push_into(x[n:], block_of(observation))
+        return self._layers(x)
+
+    def _layers(self, x: np.ndarray) -> np.ndarray:
+        """The MLP on one input (float32, input_size), clipped to [-1, 1].
 
         Every step writes into a preallocated buffer (``out=``): at these sizes each
         NumPy call costs ~0.5-2 us of overhead, so the count of calls is the cost
-        (``np.clip`` alone costs ~3 us; ``minimum`` + ``maximum`` ~1.4 us).
+        (``np.clip`` alone costs ~3 us; ``minimum`` + ``maximum`` ~1.4 us; ``np.dot``
+        is ~1 us faster than ``np.matmul`` on a 256 x 256 matrix).
         """
         buffers = self._buffers  # type: ignore[attr-defined]
-        if self.features == "canonical" or self.history_steps:
-            obs = self._features(obs)
         if len(buffers) == 3:  # two hidden layers, unrolled (the default student)
             (w0, w1, w2), (b0, b1, b2), (h0, h1, out) = self.weights, self.biases, buffers
-            np.matmul(w0, obs, out=h0)
+            np.dot(w0, x, out=h0)
             np.add(h0, b0, out=h0)
             np.tanh(h0, out=h0)
-            np.matmul(w1, h0, out=h1)
+            np.dot(w1, h0, out=h1)
             np.add(h1, b1, out=h1)
             np.tanh(h1, out=h1)
-            np.matmul(w2, h1, out=out)
+            np.dot(w2, h1, out=out)
             np.add(out, b2, out=out)
         else:
-            x, last = obs, len(buffers) - 1
+            last = len(buffers) - 1
             for i, (w, b, out) in enumerate(zip(self.weights, self.biases, buffers, strict=True)):
-                np.matmul(w, x, out=out)
+                np.dot(w, x, out=out)
                 np.add(out, b, out=out)
                 if i < last:
                     np.tanh(out, out=out)
@@ -381,15 +406,13 @@ class StudentPolicy:
             if type(obs) is np.ndarray and obs.dtype == np.float32
             else np.asarray(obs, dtype=np.float32)
         )
-        if x.shape != (OBS_SIZE,) or not math.isfinite(float(x @ x)):
+        o = x.tolist() if x.shape == (OBS_SIZE,) else None
+        if o is None or not math.isfinite(sum(o)):  # a NaN or an inf makes the sum one
             raise ValueError(
                 f"observation must be {OBS_SIZE} finite numbers (CfOvertake-v0 layout), "
-                f"got shape {x.shape}"
+                f"got shape {x.shape}" + ("" if o is None else " with a NaN or an inf")
             )
-        if self.network.history_steps:
-            action = self.network(self._history.push(x))
-        else:
-            action = self.network(x)
+        action = self.network.step(o, self._history)
         if self.plan_steps:
             obs_copy, action_copy, memory = x.copy(), action.copy(), self._history.copy()
             self._diag = _LazyPlanDiagnostics(
