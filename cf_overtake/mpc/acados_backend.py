@@ -42,6 +42,13 @@ class AcadosRtiBackend:
             self._io.set_cost(k, b"scaling", one)
         self._first = True
         self._yref_target: np.ndarray | None = None
+        if problem.has_change_cost:  # stage 0's control weight is R + S (stage0_control_target)
+            nx, nu = problem.nx, problem.nu
+            w0 = np.zeros((nx + nu, nx + nu))
+            w0[:nx, :nx] = problem.Q
+            w0[nx:, nx:] = np.diag(np.diag(problem.R) + np.diag(problem.S))
+            self._io.set_cost(0, b"W", np.ascontiguousarray(w0))
+            self._yref0 = np.zeros(nx + nu)
 
     def reset(self) -> None:
         """The next solve starts cold: solver memory cleared, warm-up iterations.
@@ -60,15 +67,27 @@ class AcadosRtiBackend:
         )
         if self._yref_target is not None and np.array_equal(self._yref_target, yref):
             return
-        for k in range(self.problem.N):
+        first = 1 if self.problem.has_change_cost else 0  # stage 0: _set_stage0
+        for k in range(first, self.problem.N):
             self._io.set_cost(k, b"yref", yref)
         self._io.set_cost(self.problem.N, b"yref", np.ascontiguousarray(x_trg, dtype=float))
         self._yref_target = yref
+
+    def _set_stage0(self, x_trg: np.ndarray, disturbance: np.ndarray, du_prev: np.ndarray) -> None:
+        """Stage 0's yref with the change cost: the control part m of
+        ``ProblemData.stage0_control_target`` (its weight R + S is set once)."""
+        p = self.problem
+        _, m = p.stage0_control_target(p.control_reference(disturbance), du_prev)
+        y = self._yref0
+        y[: p.nx], y[p.nx :] = x_trg, m
+        self._io.set_cost(0, b"yref", y)
 
     def solve(self, request: SolveRequest) -> BackendSolution:
         """One RTI step (preparation + feedback) from the request's initial guess."""
         io = self._io
         self._set_target(request.x_trg, request.disturbance)
+        if self.problem.has_change_cost:
+            self._set_stage0(request.x_trg, request.disturbance, request.du_prev)
         io.x_in[:] = request.x_guess
         io.u_in[:] = request.du_guess
         io.p_in[:, :3] = request.obstacle

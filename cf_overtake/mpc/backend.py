@@ -24,6 +24,8 @@ class SolveRequest:
     :param disturbance: constant world-frame acceleration disturbance (3,) (m/s^2).
     :param x_guess: initial guess of the states x_0..N (N+1, nx).
     :param du_guess: initial guess of the scaled controls (N, nu).
+    :param du_prev: the control in flight, scaled (nu,): what the change cost of the
+        first control is measured from (``ProblemData.S``).
     """
 
     x0: np.ndarray
@@ -32,6 +34,7 @@ class SolveRequest:
     disturbance: np.ndarray
     x_guess: np.ndarray
     du_guess: np.ndarray
+    du_prev: np.ndarray
 
 
 class Backend(Protocol):

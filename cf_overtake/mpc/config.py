@@ -192,6 +192,11 @@ class MPCConfig:
         ``attitude_r_diag`` and ``max_tilt_rad`` instead of q_diag / r_diag.
     :param attitude_q_diag: state weights of the attitude model (9,).
     :param attitude_r_diag: control weights of the attitude model (4,).
+    :param attitude_change_r_diag: weights S (4,) of the attitude model's cost on the
+        change of the first control from the one in flight, 1/2 |du_0 - du_prev|_S^2,
+        in the units of ``attitude_r_diag`` (zeros: the report's OCP, no such term). The
+        control in flight is the last one sent: a plan that starts from hover cannot ask
+        for the full tilt in one step, while the position loop (R) stays as stiff.
     :param max_tilt_rad: bound on the roll and pitch setpoints (rad).
     :param max_yaw_rate_radps: bound on the yaw-rate setpoint (rad/s).
     :param ipopt_max_iter: iteration cap for the IPOPT solvers (-).
@@ -222,6 +227,7 @@ class MPCConfig:
     model: str = ModelName.ROTOR.value
     attitude_q_diag: tuple[float, ...] = ATTITUDE_Q
     attitude_r_diag: tuple[float, ...] = ATTITUDE_R
+    attitude_change_r_diag: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     max_tilt_rad: float = math.radians(20.0)
     max_yaw_rate_radps: float = math.radians(90.0)
 
@@ -253,8 +259,13 @@ class MPCConfig:
             )
         if len(self.attitude_q_diag) != 9 or len(self.attitude_r_diag) != 4:
             raise ValueError("attitude_q_diag needs 9 weights and attitude_r_diag 4")
+        if len(self.attitude_change_r_diag) != 4:
+            raise ValueError(
+                f"attitude_change_r_diag needs 4 weights, got {len(self.attitude_change_r_diag)}"
+            )
         for name in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag",
-                     "terminal_weight", "slack_l1", "slack_l2"):  # fmt: skip
+                     "attitude_change_r_diag", "terminal_weight", "slack_l1",
+                     "slack_l2"):  # fmt: skip
             value = getattr(self, name)
             if not all(
                 0 <= w < math.inf for w in (value if isinstance(value, tuple) else (value,))
@@ -280,7 +291,8 @@ class MPCConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (TOML/JSON friendly)."""
         d = asdict(self)
-        for key in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag"):
+        for key in ("q_diag", "r_diag", "attitude_q_diag", "attitude_r_diag",
+                    "attitude_change_r_diag"):  # fmt: skip
             d[key] = list(d[key])
         if d["keep_out_radii_m"] is None:  # TOML has no None: absent means the sphere
             del d["keep_out_radii_m"]

@@ -98,6 +98,7 @@ class MPC:
         target_m: np.ndarray,
         obstacle_m: np.ndarray | None = None,
         disturbance_mps2: np.ndarray | None = None,
+        previous_control: np.ndarray | None = None,
     ) -> MPCSolution:
         """Plan from ``state`` (nx,: 13 rotor, 9 attitude) to hover at ``target_m`` (3,) (m).
 
@@ -105,6 +106,10 @@ class MPC:
             (N+1, 3) (m); may be None when obstacle avoidance is off.
         :param disturbance_mps2: estimated constant world-frame acceleration disturbance
             (3,) (m/s^2), e.g. from a heavier drone; None = 0 (the report's model).
+        :param previous_control: the control in flight, physical (nu,: rotor speeds RPM,
+            or roll rad, pitch rad, yaw rate rad/s, thrust N); what the first control's
+            change cost (``attitude_change_r_diag``) is measured from. None: the nominal
+            hover (the drone at take-off).
         """
         x0 = _finite("state", state, (self.problem.nx,))
         target = _finite("target_m", target_m, (3,))
@@ -113,6 +118,13 @@ class MPC:
             np.zeros(3)
             if disturbance_mps2 is None
             else _finite("disturbance_mps2", disturbance_mps2, (3,))
+        )
+        du_prev = (
+            np.zeros(self.problem.nu)
+            if previous_control is None
+            else self.problem.to_du(
+                _finite("previous_control", previous_control, (self.problem.nu,))
+            )
         )
         x_trg = self.problem.target_state(target)
         t0 = time.perf_counter()
@@ -128,7 +140,7 @@ class MPC:
         x_guess, du_guess = self._initial_guess(x0)
         try:
             raw = self.backend.solve(
-                SolveRequest(x0, x_trg, obstacle, disturbance, x_guess, du_guess)
+                SolveRequest(x0, x_trg, obstacle, disturbance, x_guess, du_guess, du_prev)
             )
         except RuntimeError as e:  # a solver crash is a failed solve, not an exception
             raw = BackendSolution(False, x_guess, du_guess, -1, f"solver error: {e}")

@@ -30,6 +30,7 @@ class _OptiHandles:
     x_trg: ca.MX
     obstacle: ca.MX
     disturbance: ca.MX
+    du_prev: ca.MX
 
 
 def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHandles:
@@ -52,6 +53,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
     x_trg = opti.parameter(nx)
     obstacle = opti.parameter(3, N + 1)
     disturbance = opti.parameter(3)
+    du_prev = opti.parameter(nu)  # the control in flight (the change cost's origin)
 
     # ---- objective (1)-(2), a terminal cost, slack penalties
     Q, R, QN = problem.Q, problem.R, problem.Q_terminal
@@ -65,6 +67,9 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
         J += cfg.slack_l1 * ca.sum1(S[:, k]) + 0.5 * cfg.slack_l2 * ca.sumsqr(S[:, k])
     dxN = X[:, N] - x_trg
     J += 0.5 * ca.bilin(QN, dxN, dxN)
+    if problem.has_change_cost:
+        change = DU[:, 0] - du_prev
+        J += 0.5 * ca.bilin(problem.S, change, change)
     opti.minimize(J)
 
     # ---- dynamics: close the gaps (4)
@@ -94,7 +99,7 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
         {"print_time": False, "error_on_fail": False, "expand": expand},
         {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-8},
     )
-    return _OptiHandles(opti, X, DU, S, x0, x_trg, obstacle, disturbance)
+    return _OptiHandles(opti, X, DU, S, x0, x_trg, obstacle, disturbance, du_prev)
 
 
 class IpoptBackend:
@@ -125,6 +130,7 @@ class IpoptBackend:
         opti.set_value(h.x_trg, request.x_trg)
         opti.set_value(h.obstacle, request.obstacle.T)
         opti.set_value(h.disturbance, request.disturbance)
+        opti.set_value(h.du_prev, request.du_prev)
         opti.set_initial(h.X, request.x_guess.T)
         opti.set_initial(h.DU, request.du_guess.T)
         opti.set_initial(h.S, 0)

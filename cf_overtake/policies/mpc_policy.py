@@ -219,7 +219,9 @@ class MPCPolicy:
         self._update_disturbance(measured)
         state = self._predict_state(measured)
         obstacle = self._predict_obstacle(parts["obstacle_pos"], parts["obstacle_vel"])
-        sol = self.mpc.solve(state, parts["target"], obstacle, self.disturbance_mps2)
+        sol = self.mpc.solve(
+            state, parts["target"], obstacle, self.disturbance_mps2, previous_control=self._sent[-1]
+        )
         action = self._to_action(sol)
         self._sent.append(sol.u0)
         self._steps += 1
