@@ -114,6 +114,15 @@ class EventDetector:
         mujoco.mj_kinematics(self._model, self._data)  # geom poses of the current qpos
         return mujoco.mj_geomDistance(self._model, self._data, geom, other, 1.0, None) <= 0.0
 
+    def touches_obstacle(self) -> bool:
+        """Whether the ego's collision shape touches the other drone's, in the pose
+        ``data`` holds (the check :meth:`detect` makes where the centres do not decide)."""
+        return self._touching(self._ids.ego_geom, self._ids.obstacle_geom)
+
+    def touches_floor(self) -> bool:
+        """Whether the ego's collision shape touches the floor, in ``data``'s pose."""
+        return self._touching(self._ids.ego_geom, self._ids.floor_geom)
+
     def _contacts_of_worlds(
         self,
         separation: np.ndarray,
@@ -130,9 +139,9 @@ class EventDetector:
         for i in np.flatnonzero(near_obstacle | near_floor):
             self._load_world(int(i))  # type: ignore[misc]
             if near_obstacle[i]:
-                collision[i] = self._touching(ids.ego_geom, ids.obstacle_geom)
+                collision[i] = self.touches_obstacle()
             if near_floor[i]:
-                floor_contact[i] = self._touching(ids.ego_geom, ids.floor_geom)
+                floor_contact[i] = self.touches_floor()
 
     def detect(self, state: Any, obstacle_pos: Any, target_m: Any) -> Events:
         """Events of the true ego 13-state ``state`` (floats, or ``(n, 13)``), the
@@ -151,9 +160,9 @@ class EventDetector:
         else:  # one world: a shape check only where the centres do not decide
             ids = self._ids
             if not collision and separation < ids.contact_check_distance_m:
-                collision = self._touching(ids.ego_geom, ids.obstacle_geom)
+                collision = self.touches_obstacle()
             if not floor_contact and z < ids.floor_check_height_m:
-                floor_contact = self._touching(ids.ego_geom, ids.floor_geom)
+                floor_contact = self.touches_floor()
             holding = near_target and norm3(s[7], s[8], s[9]) < self._success_speed_mps
         self._hold = (self._hold + 1) * holding  # bools multiply as 1 / 0
         return Events(

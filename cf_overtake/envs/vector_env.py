@@ -1,31 +1,47 @@
 """CfOvertake-v0 as a native batched Gymnasium ``VectorEnv``: N worlds stepped together.
 
 ``gym.make_vec("CfOvertake-v0", num_envs=N, vectorization_mode="vector_entry_point")``
-returns :class:`CfOvertakeVectorEnv`. The N drones are the simulations of one
-``mujoco.batch.Batch`` (MuJoCo >= 4), stepped ``n_substeps`` at a time on a thread pool;
-in ``attitude`` mode every world carries its onboard PID in its ``userdata`` row and
-MuJoCo runs it inside each substep (:mod:`cf_overtake.envs.attitude_native`).
-Observations, rewards and events are NumPy operations over all worlds, with the single
-env's formulas in the single env's order, so world i reproduces
+returns :class:`CfOvertakeVectorEnv`. The N drones are the state rows of one batched
+physics: ``mujoco.batch.Batch`` (MuJoCo >= 4; in ``attitude`` mode every world carries
+its onboard PID in its ``userdata`` row and MuJoCo runs it inside each substep,
+:mod:`cf_overtake.envs.attitude_native`), or with ``physics="native"`` the compiled
+physics of :mod:`cf_overtake.envs.native` over the same rows.
+
+Around the physics, both backends run one compiled env step
+(:class:`~cf_overtake.envs.native.env_step.EnvKernel`, ``cf_env.c``): the action delay
+and action map, the obstacle's path, the ego state, the events, the reward terms and the
+observation of every world, the compiled form of the env core the single env runs
+(:mod:`~cf_overtake.envs.core`, :mod:`~cf_overtake.envs.events`,
+:mod:`~cf_overtake.envs.rewards`, :mod:`~cf_overtake.envs.observation`; pinned to them by
+tests/test_env_kernel.py). With ``physics="native"`` a step is one C call. Python keeps
+what needs MuJoCo or a world's generator: the contact check of the shapes of the few
+worlds the kernel flags as near, the resets, late-command and observation-noise draws,
+the observation delay lines. World i reproduces
 :class:`~cf_overtake.envs.cf_overtake_env.CfOvertakeEnv` seeded with ``seed + i`` and
-given the same actions (tests/test_vector_env.py: <= 1e-9).
+given the same actions (tests/test_vector_env.py: <= 1e-9). The batched env needs a C
+compiler (it is built at first use, as the native physics).
 
 Everything the single env takes is accepted here with the same meaning (scenarios,
 jitter, domain randomisation, motor lag, action / observation delay, observation
-noise, both control modes, success and penalty settings). Per world and only at its
-reset, Python draws the scenario (:func:`~cf_overtake.envs.scenarios.make_scenario`) and
-the randomised parameters from that world's generator, as the single env does;
+noise, downwash, both control modes, success and penalty settings). Per world and only
+at its reset, Python draws the scenario (:func:`~cf_overtake.envs.scenarios.make_scenario`)
+and the randomised parameters from that world's generator, as the single env does;
 observation noise, when enabled, is drawn per world and step from the same generator.
+A world whose state stops being finite (only the native physics lets it; MuJoCo resets
+such a world itself) ends at once as out of bounds, with finite rewards and
+observation (cf_env.c).
 
 Autoreset follows Gymnasium: ``autoreset_mode="NextStep"`` (default; the step after a
 world ends returns its reset observation, reward 0) or ``"SameStep"`` (the reset
 observation at once, the last one in ``info["final_obs"]``, its info in
-``info["final_info"]``). Episodes are truncated at ``max_episode_steps``.
+``info["final_info"]``). Episodes are truncated at ``max_episode_steps``. Every info
+entry is a fresh array, with its ``"_key"`` mask (all worlds).
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -42,18 +58,14 @@ from cf_overtake.envs.attitude_controller import (
     controller_userdata,
     scaled_gain_userdata,
 )
-from cf_overtake.envs.attitude_native import USERDATA_LAYOUT, install_callback
+from cf_overtake.envs.attitude_native import install_callback
 from cf_overtake.envs.cf_overtake_env import CfOvertakeEnv
-from cf_overtake.envs.core import ego_state
-from cf_overtake.envs.core_episode import (
-    apply_conditions,
-    check_reset_options,
-    episode_scenario,
-    step_info,
-)
+from cf_overtake.envs.core_episode import apply_conditions, check_reset_options, episode_scenario
 from cf_overtake.envs.downwash import DownwashModel
-from cf_overtake.envs.events import EventDetector, Events, distances
+from cf_overtake.envs.events import EventDetector
 from cf_overtake.envs.native import NativeBatch, PhysicsBackend
+from cf_overtake.envs.native.env_step import BadActionsError, EnvKernel, Phase
+from cf_overtake.envs.native.step_layout import FLAG_ROWS, INFO_COLUMNS, NEAR
 from cf_overtake.envs.observation import build_observation
 from cf_overtake.envs.realism import (
     DelayLine,
@@ -64,7 +76,6 @@ from cf_overtake.envs.realism import (
     draw_conditions,
 )
 from cf_overtake.envs.registration import MAX_EPISODE_STEPS
-from cf_overtake.envs.rewards import RewardConfig, reward_terms
 from cf_overtake.envs.scenarios import Scenario
 
 __all__ = ["CfOvertakeVectorEnv"]
@@ -84,6 +95,21 @@ _RANDOMISED_FIELDS = (
     "body_invweight0",
     "actuator_acc0",
 )
+_FLOOR_BAND_M = 1e-9
+"""Heights of the ego cylinder's lowest point (m) within which MuJoCo's check, not the
+kernel's plane-cylinder distance, decides a floor contact (they agree to ~1e-16 m)."""
+_INFO_FLAGS = ("is_success", "collision", "out_of_bounds", "floor_contact")
+_INFO_ROWS = tuple(
+    (key, start if width == 1 else slice(start, start + width), width > 1)
+    for key, (start, width) in INFO_COLUMNS.items()
+)
+_EGO, _OBSTACLE_POS, _OBSTACLE_VEL = (
+    slice(INFO_COLUMNS[key][0], sum(INFO_COLUMNS[key]))
+    for key in ("ego_state", "obstacle_pos", "obstacle_vel")
+)
+_FLAG_INFO = tuple((key, FLAG_ROWS[key]) for key in _INFO_FLAGS)
+_TERMINATED, _TRUNCATED = FLAG_ROWS["terminated"], FLAG_ROWS["truncated"]
+_COLLISION, _FLOOR = FLAG_ROWS["collision"], FLAG_ROWS["floor_contact"]
 
 
 def _batch_class() -> Any:
@@ -98,8 +124,28 @@ def _batch_class() -> Any:
     return Batch
 
 
+def _floor_test(model: Any, ids: scene.SceneIds) -> dict[str, float]:
+    """The ego's collision cylinder for the kernel's floor test, and the band (m) of
+    its lowest point's height where MuJoCo's check decides; with another scene (not
+    a cylinder at the body's origin over a plane at z = 0), MuJoCo decides always."""
+    g, floor = ids.ego_geom, ids.floor_geom
+    radius, half_height = (float(x) for x in model.geom_size[g][0:2])
+    identity = (1.0, 0.0, 0.0, 0.0)
+    simple = (
+        model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        and model.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE
+        and model.geom_bodyid[floor] == 0
+        and not model.geom_pos[[g, floor]].any()
+        and np.array_equal(model.geom_quat[g], identity)
+        and np.array_equal(model.geom_quat[floor], identity)
+        and model.geom_margin[[g, floor]].sum() == 0.0
+    )
+    band = _FLOOR_BAND_M if simple else math.inf
+    return {"ego_radius": radius, "ego_half_height": half_height, "floor_band": band}
+
+
 class CfOvertakeVectorEnv(VectorEnv):
-    """``num_envs`` CfOvertake-v0 worlds in one batched MuJoCo simulation.
+    """``num_envs`` CfOvertake-v0 worlds in one batched simulation.
 
     :param num_envs: number of worlds N.
     :param num_threads: threads of the batch (the caller's included); None: one per
@@ -164,16 +210,8 @@ class CfOvertakeVectorEnv(VectorEnv):
         self._delay_range = DelayRange.coerce(k["action_delay_range_steps"])
         self._jitter_prob = float(k["action_jitter_prob"])
         self._downwash = DownwashModel.coerce(k["downwash"])
-        max_delay = (
-            self._delay_range.high if self._delay_range is not None else self._action_delay_steps
-        )
         self._observation_delay_steps = int(k["observation_delay_steps"])
         self._ideal_sensing = not self._noisy and self._observation_delay_steps == 0
-        self._rewards = RewardConfig(k["success_bonus"], k["collision_penalty"], k["crash_penalty"])
-        self._terminate_on_success = bool(k["terminate_on_success"])
-        self._success_radius_m = float(k["success_radius_m"])
-        self._success_speed_mps = float(k["success_speed_mps"])
-        self._success_hold_steps = max(1, round(k["success_hold_s"] / self.control_dt_s))
 
         model = t.model
         ids = scene.SceneIds.of(model)
@@ -190,8 +228,7 @@ class CfOvertakeVectorEnv(VectorEnv):
             case other:  # pragma: no cover - coerce() admits only the above
                 raise ValueError(f"unknown physics backend {other!r}")
         b = self._batch
-        self._qpos, self._qvel, self._act = b.bind("qpos"), b.bind("qvel"), b.bind("act")
-        self._ctrl, self._mocap = b.bind("ctrl"), b.bind("mocap_pos")
+        self._qpos, self._act, self._mocap = b.bind("qpos"), b.bind("act"), b.bind("mocap_pos")
         self._userdata = b.bind("userdata")
         self._xfrc = b.bind("xfrc_applied") if self._downwash is not None else None
         self._state = b.state
@@ -205,41 +242,74 @@ class CfOvertakeVectorEnv(VectorEnv):
         )
         self._scratch_model = copy.copy(model) if self._randomised else None
         self._scratch = mujoco.MjData(model)
+        self._scratch_qpos, self._scratch_mocap = self._scratch.qpos, self._scratch.mocap_pos
+        hold_steps = max(1, round(k["success_hold_s"] / self.control_dt_s))
         self._events = EventDetector(
             model, self._scratch, ids, self.params,
-            self._success_radius_m, self._success_speed_mps, self._success_hold_steps,
-            num_worlds=n, load_world=self._load_world,
+            k["success_radius_m"], k["success_speed_mps"], hold_steps,
         )  # fmt: skip
         if not self._rotor_mode:
             controller = AttitudeController(self.params, k["firmware"], t.physics_dt_s)
             self._userdata_row = controller_userdata(controller, model, ids.ego_body)
         self._hover_act = scene.rotor_ctrl(np.full(4, self._hover_rpm), self.params)
+        self._kernel = self._make_kernel(k, hold_steps)
+        self._phase = Phase.ALL if self.physics is PhysicsBackend.NATIVE else Phase.BEFORE
+        self._action_head = 0
 
-        # per-world episode state
+        # per-world episode state besides the kernel's
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._scenarios: list[Scenario] = [t.scenario] * n
-        self._obstacle_start = np.zeros((n, 3))
-        self._obstacle_velocity = np.zeros((n, 3))
-        self._obstacle_duration = np.zeros(n)
-        self._target = np.zeros((n, 3))
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._prev_action = np.tile(self._hover_action, (n, 1))
-        self._applied_action = self._prev_action.copy()
-        # the last max_delay + 1 actions of every world, a ring: world i applies the one
-        # sent delay[i] steps ago (the single env's DelayLine)
-        self._action_buffer = np.zeros((max_delay + 1, n, 4))
-        self._action_head = 0
-        self._delay = np.full(n, self._action_delay_steps, dtype=np.int64)
         self._conditions: list[EpisodeConditions] = [t.conditions] * n
-        self._sag_per_s = np.zeros(n)
-        self._rotor_gain0 = np.zeros((n, 4))
+        # what every reset draws when nothing is randomised: nothing (one shared copy)
+        self._fixed_conditions = (
+            None
+            if self._randomization.active or self._delay_range is not None
+            else draw_conditions(self.params, self._randomization, None, self._action_delay_steps,
+                                 np.random.default_rng(0))
+        )  # fmt: skip
         self._observation_delay: list[DelayLine[tuple[Any, ...]]] = [
             DelayLine(self._observation_delay_steps) for _ in range(n)
         ]
-        self._needs_reset = np.zeros(n, dtype=bool)
+        self._no_world = np.zeros(n, dtype=bool)  # never written: the "no world" mask
+        self._needs_reset, self._restarts = self._no_world, 0
         self._has_reset = False  # step() before the first reset() is refused, as gym.make's
-        self._all = np.ones(n, dtype=bool)
+        keys = (*(key for key in INFO_COLUMNS if key != "reward"), *_INFO_FLAGS)
+        self._masks = {f"_{key}": np.ones(n, dtype=bool) for key in keys}
         self._reset_worlds(np.arange(n), {})
+
+    def _make_kernel(self, k: Mapping[str, Any], hold_steps: int) -> EnvKernel:
+        """The compiled env step over this batch's state rows (``k``: the template's
+        validated arguments)."""
+        ids, p, b = self._ids, self.params, self._batch
+        has_sag = self._randomization.battery_sag > 0
+        ring = 1 + (
+            self._delay_range.high if self._delay_range is not None else self._action_delay_steps
+        )
+        a0 = ids.actuators[0]
+        settings = {
+            "control_dt": self.control_dt_s, "rpm_max": p.rpm_max, "hover_rpm": self._hover_rpm,
+            "thrust_max_n": p.thrust_max_n, "max_tilt": MAX_TILT_RAD,
+            "max_yaw_rate": MAX_YAW_RATE_RADPS, "safety_radius": p.safety_radius_m,
+            "bound": p.position_bound_m, "contact_check": ids.contact_check_distance_m,
+            "floor_check": ids.floor_check_height_m, **_floor_test(self._template.model, ids),
+            "success_radius": k["success_radius_m"],
+            "success_speed": k["success_speed_mps"], "success_bonus": k["success_bonus"],
+            "collision_penalty": k["collision_penalty"], "crash_penalty": k["crash_penalty"],
+            "action_tolerance": _ACTION_TOLERANCE, "hold_steps": hold_steps,
+            "terminate_on_success": k["terminate_on_success"],
+            "max_episode_steps": self.max_episode_steps, "has_sag": has_sag,
+        }  # fmt: skip
+        views = {
+            "qpos": self._qpos,
+            "qvel": b.bind("qvel"),
+            "ctrl": b.bind("ctrl"),
+            "userdata": None if self._rotor_mode else self._userdata,
+            "gain": self._randomised["actuator_gainprm"][:, a0 : a0 + 4, 0] if has_sag else None,
+            "obstacle_mocap": self._mocap[:, ids.obstacle_mocap],
+        }
+        simulator = b.simulator if isinstance(b, NativeBatch) else None
+        n = self.num_envs
+        return EnvKernel(n, self.control, self.n_substeps, ring, settings, views, simulator)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -276,28 +346,33 @@ class CfOvertakeVectorEnv(VectorEnv):
             Gymnasium's sync vector env seeds its sub-envs.
         :param options: the single env's reset options, for every reset world. With
             ``reset_mask``, the rows of the worlds not reset are zeros in the returned
-            observation (Gymnasium's sync vector env would return their last one).
+            observation (Gymnasium's sync vector env would return their last one); their
+            info describes their current state.
         """
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
-        worlds = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        n = self.num_envs
+        worlds = np.arange(n) if mask is None else np.flatnonzero(mask)
         if seed is not None:
             seeds = (
-                [seed + i for i in range(self.num_envs)]
-                if isinstance(seed, int | np.integer)
-                else list(seed)
+                [seed + i for i in range(n)] if isinstance(seed, int | np.integer) else list(seed)
             )
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or {self.num_envs} seeds, got {seed!r}")
+            if len(seeds) != n:
+                raise ValueError(f"seed must be an int or {n} seeds, got {seed!r}")
             for i in worlds:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
         check_reset_options(options)
-        obs = np.zeros((self.num_envs, *self.single_observation_space.shape), np.float32)
-        obs[worlds] = self._reset_worlds(worlds, options)
-        self._needs_reset[worlds] = False
+        self._reset_worlds(worlds, options)
+        others = np.setdiff1d(np.arange(n), worlds)
+        if len(others):  # their info as a reset reports it: their state, no events
+            self._kernel.observe(others)
+        obs, _, _, _, info = self._outputs()
+        obs[others] = 0.0
+        for key in INFO_COLUMNS:  # a reset reports no reward terms
+            if key.startswith("reward_"):
+                del info[key], info[f"_{key}"]
+        self._needs_reset, self._restarts = self._no_world, 0
         self._has_reset = True
-        info = self._start_info(np.arange(self.num_envs))
-        info.update({f"_{k}": self._all for k in info})
         return obs, info
 
     def step(
@@ -309,69 +384,77 @@ class CfOvertakeVectorEnv(VectorEnv):
         """
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step() (as with gym.make's envs)")
-        a = self._check_actions(actions)
-        n = self.num_envs
-        restarting = (
-            self._needs_reset.copy()
-            if self.metadata["autoreset_mode"] is (AutoresetMode.NEXT_STEP)
-            else np.zeros(n, dtype=bool)
-        )
-        applied = self._delay_actions(a, restarting)
-        rpm = self._step_physics(applied)
-        self._prev_action = a
-        self._steps += 1
-        time_s = self._steps * self.control_dt_s
-
-        state = self._ego_state()
-        obstacle_pos, obstacle_vel = self._obstacle_state(time_s)
-        self._mocap[:, self._ids.obstacle_mocap] = obstacle_pos
-        ev = self._events.detect(state, obstacle_pos, self._target)
-        crash = ev.out_of_bounds | ev.floor_contact
-        terms = reward_terms(
-            state, self._target, rpm, self._hover_rpm,
-            success=ev.success_completed, collision=ev.collision, crash=crash,
-            config=self._rewards,
-        )  # fmt: skip
-        reward = sum(terms.values())
-        terminated = ev.collision | crash
-        if self._terminate_on_success:
-            terminated = terminated | ev.is_success
-        truncated = (self._steps >= self.max_episode_steps) & ~terminated
-        # worlds restarting now draw no observation noise before their reset's draws
-        obs = self._observe(state, obstacle_pos, obstacle_vel, np.flatnonzero(~restarting))
-        info = step_info(state, obstacle_pos, obstacle_vel, self._target, rpm, time_s, ev, terms)
-        info.update({f"_{k}": self._all for k in info})
-        done = terminated | truncated
-
-        if restarting.any():  # NextStep: the worlds that ended last step start afresh
-            ids = np.flatnonzero(restarting)
-            obs[ids] = self._reset_worlds(ids, {})
-            reward[ids] = 0.0
-            terminated[ids] = truncated[ids] = done[ids] = False
-            self._reset_info_rows(info, ids)
+        kernel = self._kernel
+        a = np.asarray(actions)
+        if a.shape != kernel.actions.shape:
+            self._check_actions(actions)  # raises, naming the shape
+        kernel.actions[...] = a
+        # NextStep: the worlds that ended last step start afresh in this one
+        restarting = self._needs_reset if self._restarts else None
+        if self._jitter_prob:  # the draws come after the check, as the single env's
+            self._check_actions(actions)
+            self._draw_late_commands(restarting)
+        if self._downwash is not None:  # the single env's force, held over the substeps
+            ids = self._ids
+            down = self._downwash.force_n(self._qpos[:, 0:3], self._mocap[:, ids.obstacle_mocap])
+            self._xfrc[:, ids.ego_body, 2] = -down
+        try:
+            ended, near = kernel.step(self._action_head, self._phase)
+        except BadActionsError:
+            self._check_actions(actions)  # raises, naming the world and the reason
+            raise
+        self._action_head = (self._action_head + 1) % kernel.ring.shape[0]
+        if self._phase is Phase.BEFORE:  # MuJoCo's batch between the kernel's halves
+            self._batch.step(nstep=self.n_substeps)
+            ended, near = kernel.step(self._action_head, Phase.AFTER)
+        if near:
+            ended += self._check_contacts()
+        if not self._ideal_sensing:
+            self._observe_measured(restarting)
+        if restarting is not None:
+            self._reset_worlds(np.flatnonzero(restarting), {})
+        obs, reward, terminated, truncated, info = self._outputs()
+        done = terminated | truncated if ended else self._no_world
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
             self._needs_reset = done
-        elif done.any():  # SameStep: reset now, the last observation in the info
+            self._restarts = int(np.count_nonzero(done)) if ended else 0
+        elif ended and done.any():  # SameStep: reset now, the last observation in the info
             ids = np.flatnonzero(done)
             info["final_obs"] = obs.copy()
             info["_final_obs"] = done
             info["final_info"] = {k: v.copy() for k, v in info.items() if k[0] != "_"}
             info["_final_info"] = done
-            obs[ids] = self._reset_worlds(ids, {})
+            self._reset_worlds(ids, {})
+            obs[ids] = kernel.obs[ids]
         return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
         self._template.close()
 
+    # ------------------------------------------------------------------ outputs
+    def _outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Fresh copies of the kernel's outputs, as a step returns them."""
+        kernel = self._kernel
+        obs, values, flags = kernel.obs.copy(), kernel.info.copy(), kernel.flags.copy()
+        info = {key: values[row].T if wide else values[row] for key, row, wide in _INFO_ROWS}
+        reward = info.pop("reward")
+        for key, row in _FLAG_INFO:
+            info[key] = flags[row]
+        info.update(self._masks)
+        return obs, reward, flags[_TERMINATED], flags[_TRUNCATED], info
+
     # ------------------------------------------------------------------ reset
-    def _reset_worlds(self, worlds: np.ndarray, options: Mapping[str, Any]) -> np.ndarray:
-        """Reset the worlds ``worlds`` as the single env's reset does; return the
-        observations of all worlds (N, 26), valid for ``worlds``."""
-        ids = self._ids
+    def _reset_worlds(self, worlds: np.ndarray, options: Mapping[str, Any]) -> None:
+        """Reset the worlds ``worlds`` as the single env's reset does; their rows of the
+        kernel's outputs become what the reset reports."""
+        if len(worlds) == 0:
+            return
+        ids, kernel = self._ids, self._kernel
         # mj_resetData of each world: its state row back to the model's defaults (a copy
         # is ~100x cheaper than Batch.reset on a few worlds)
         self._state[worlds] = self._default_state
-        for i in worlds:
+        scenarios = []
+        for i in worlds.tolist():
             rng = self._rngs[i]
             scenario = episode_scenario(
                 options, self._scenario_spec, self._jitter_m, rng, self.params.safety_radius_m
@@ -379,144 +462,114 @@ class CfOvertakeVectorEnv(VectorEnv):
             if type(scenario).obstacle_state is not Scenario.obstacle_state:
                 raise TypeError("the batched env computes the obstacle path of Scenario only")
             self._scenarios[i] = scenario
-            conditions = draw_conditions(
+            scenarios.append(scenario)
+            conditions = self._fixed_conditions or draw_conditions(
                 self.params, self._randomization, self._delay_range, self._action_delay_steps, rng
             )
             self._conditions[i] = conditions
-            self._delay[i] = conditions.action_delay_steps
             if self._randomised:
-                apply_conditions(
-                    self._scratch_model, ids, conditions, self._scratch,
-                    self._randomization.varies_rotors,
-                )  # fmt: skip
-                for name, values in self._randomised.items():
-                    values[i] = getattr(self._scratch_model, name)
-                self._rotor_gain0[i] = self._scratch_model.actuator_gainprm[ids.actuators, 0]
-                self._sag_per_s[i] = conditions.battery_sag_per_s
-            self._qpos[i, 0:3] = scenario.start_m
-            self._qpos[i, 3:7] = (1.0, 0.0, 0.0, 0.0)
-            self._obstacle_start[i] = scenario.obstacle_start_m
-            self._obstacle_velocity[i] = scenario.obstacle_velocity_mps
-            self._obstacle_duration[i] = scenario.obstacle_duration_s
-            self._target[i] = scenario.target_m
+                self._apply_conditions(i, conditions)
+        kernel.target[worlds] = [s.target_m for s in scenarios]
+        kernel.obstacle_start[worlds] = [s.obstacle_start_m for s in scenarios]
+        kernel.obstacle_velocity[worlds] = [s.obstacle_velocity_mps for s in scenarios]
+        kernel.obstacle_duration[worlds] = [s.obstacle_duration_s for s in scenarios]
+        kernel.delay[worlds] = [self._conditions[i].action_delay_steps for i in worlds]
+        self._qpos[worlds, 0:3] = [s.start_m for s in scenarios]
+        self._qpos[worlds, 3:7] = (1.0, 0.0, 0.0, 0.0)
         if self._act.shape[1]:
             self._act[worlds] = self._hover_act
         if not self._rotor_mode:
+            self._write_attitude_rows(worlds)
+        self._mocap[worlds, ids.target_mocap] = kernel.target[worlds]
+        kernel.steps[worlds] = 0
+        kernel.hold[worlds] = 0
+        kernel.prev_action[worlds] = self._hover_action
+        kernel.applied[worlds] = self._hover_action
+        kernel.ring[:, worlds] = self._hover_action
+        kernel.observe(worlds)  # the obstacle at time 0 into its mocap; the start's rows
+        if not self._ideal_sensing:
+            state, pos, vel = self._true_state()
             for i in worlds:
-                row, k = self._userdata_row, self._conditions[i].attitude_gain_scale
-                self._userdata[i, : row.size] = row if k == 1.0 else scaled_gain_userdata(row, k)
-        self._mocap[worlds, ids.target_mocap] = self._target[worlds]
-        self._steps[worlds] = 0
-        self._events.reset(worlds)
-        self._prev_action[worlds] = self._hover_action
-        self._applied_action[worlds] = self._hover_action
-        self._action_buffer[:, worlds] = self._hover_action
-        start_pos, start_vel = self._obstacle_state(np.zeros(self.num_envs))
-        self._mocap[worlds, ids.obstacle_mocap] = start_pos[worlds]
-        if self._ideal_sensing:  # only the reset rows (autoresets are every step at 1024)
-            rows = self._ego_state(worlds)
-            return build_observation(
-                rows, self._target[worlds], start_pos[worlds], start_vel[worlds],
-                self._prev_action[worlds],
-            )  # fmt: skip
-        state = self._ego_state()
-        for i in worlds:
-            measured = self._measure(int(i), state, start_pos, start_vel)
-            self._observation_delay[i].reset(measured)
-        return self._observe(state, start_pos, start_vel, worlds)[worlds]
+                self._observation_delay[i].reset(self._measure(int(i), state, pos, vel))
+            kernel.obs[worlds] = self._observe(state, pos, vel, worlds)[worlds]
 
-    # ------------------------------------------------------------------ physics
-    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+    def _apply_conditions(self, i: int, conditions: EpisodeConditions) -> None:
+        """World i's drawn drone into its per-world model fields and rotor gains."""
+        ids, model = self._ids, self._scratch_model
+        apply_conditions(model, ids, conditions, self._scratch, self._randomization.varies_rotors)
+        for name, values in self._randomised.items():
+            values[i] = getattr(model, name)
+        self._kernel.gain0[i] = model.actuator_gainprm[ids.actuators, 0]
+        self._kernel.sag_per_s[i] = conditions.battery_sag_per_s
+
+    def _write_attitude_rows(self, worlds: np.ndarray) -> None:
+        """The onboard loop's rows of the worlds ``worlds`` (gains scaled as drawn)."""
+        row = self._userdata_row
+        scales = [self._conditions[i].attitude_gain_scale for i in worlds]
+        if all(k == 1.0 for k in scales):
+            self._userdata[worlds, : row.size] = row
+            return
+        for i, k in zip(worlds, scales, strict=True):
+            self._userdata[i, : row.size] = row if k == 1.0 else scaled_gain_userdata(row, k)
+
+    # ------------------------------------------------------------------ step parts
+    def _check_actions(self, actions: np.ndarray) -> None:
+        """Raise ValueError naming what is wrong with ``actions`` (shape, values)."""
         a = np.array(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError("actions contain NaN or inf; actions must be finite in [-1, 1]")
-        if np.abs(a).max() > 1.0:
-            if np.abs(a).max() > _ACTION_TOLERANCE:
-                bad = int(np.flatnonzero(np.abs(a).max(axis=1) > _ACTION_TOLERANCE)[0])
-                raise ValueError(
-                    f"action {a[bad]!r} of world {bad} is outside the action space "
-                    "Box(-1, 1, (4,)); clip or rescale it"
-                )
-            np.clip(a, -1.0, 1.0, out=a)
-        return a
+        if np.abs(a).max() > _ACTION_TOLERANCE:
+            bad = int(np.flatnonzero(np.abs(a).max(axis=1) > _ACTION_TOLERANCE)[0])
+            raise ValueError(
+                f"action {a[bad]!r} of world {bad} is outside the action space "
+                "Box(-1, 1, (4,)); clip or rescale it"
+            )
 
-    def _delay_actions(self, a: np.ndarray, restarting: np.ndarray) -> np.ndarray:
-        """The actions (N, 4) the worlds apply this step: world i the one sent delay[i]
-        steps ago, or, on a late command, the one it has (the single env's DelayLine and
-        jitter draw; no draw for the worlds ``restarting`` now)."""
-        n = self.num_envs
-        buffer, size = self._action_buffer, self._action_buffer.shape[0]
-        if size > 1:
-            head = self._action_head
-            buffer[head] = a
-            applied = buffer[(head - self._delay) % size, np.arange(n)]
-            self._action_head = (head + 1) % size
-        else:
-            applied = a
-        if self._jitter_prob:  # a late command: the drone keeps the one it has
-            for i in np.flatnonzero(~restarting):
-                if self._rngs[i].random() < self._jitter_prob:
-                    applied[i] = self._applied_action[i]
-        self._applied_action = applied
-        return applied
+    def _draw_late_commands(self, restarting: np.ndarray | None) -> None:
+        """Each world's late-command draw, as the single env's (none for the worlds
+        ``restarting`` now): a late world keeps the command it has."""
+        late = self._kernel.late
+        late[:] = 0
+        worlds = range(self.num_envs) if restarting is None else np.flatnonzero(~restarting)
+        for i in worlds:
+            if self._rngs[i].random() < self._jitter_prob:
+                late[i] = 1
+        self._kernel.set_late(True)
 
-    def _step_physics(self, applied: np.ndarray) -> np.ndarray:
-        """Advance every world's physics by one control step under ``applied`` (N, 4);
-        return the mean rotor speeds over it (N, 4) (RPM).
+    def _check_contacts(self) -> int:
+        """MuJoCo's shape checks of the worlds the kernel flagged near, as
+        :meth:`EventDetector.detect` does them; return how many of them now end."""
+        kernel, events = self._kernel, self._events
+        flags, ended = kernel.flags, 0
+        for i in np.flatnonzero(kernel.near).tolist():
+            bits = int(kernel.near[i])
+            self._scratch_qpos[:] = self._qpos[i]
+            self._scratch_mocap[:] = self._mocap[i]
+            touched = False
+            if bits & NEAR["obstacle"] and events.touches_obstacle():
+                flags[_COLLISION, i] = touched = True
+            if bits & NEAR["floor"] and events.touches_floor():
+                flags[_FLOOR, i] = touched = True
+            if touched:
+                kernel.finish(i)
+                ended += 1
+        return ended
 
-        The physics seam: the battery sag and the downwash (held over the substeps), the
-        actuation (the rotor map, or the onboard PID run by MuJoCo inside each substep)
-        and ``n_substeps`` MuJoCo steps. Everything else reads the worlds' qpos / qvel.
-        """
-        ids = self._ids
-        if self._sag_per_s.any():
-            gains = self._randomised["actuator_gainprm"]
-            sag = np.maximum(0.0, 1.0 - self._sag_per_s * (self._steps * self.control_dt_s))
-            gains[:, ids.actuators, 0] = self._rotor_gain0 * sag[:, None]
-        if self._downwash is not None:  # the single env's force, per world
-            down = self._downwash.force_n(self._qpos[:, 0:3], self._mocap[:, ids.obstacle_mocap])
-            self._xfrc[:, ids.ego_body, 2] = -down
-        if self._rotor_mode:  # the single env's plain-float map, in the same order
-            u = (applied + 1.0) * 0.5
-            self._ctrl[:] = u * u
-            self._batch.step(nstep=self.n_substeps)
-            return u * self.params.rpm_max
-        ud = self._userdata
-        cmd, _ = USERDATA_LAYOUT["COMMAND"]
-        rpm_sum, _ = USERDATA_LAYOUT["RPM_SUM"]
-        # action_to_attitude, elementwise
-        ud[:, cmd] = applied[:, 0] * MAX_TILT_RAD
-        ud[:, cmd + 1] = applied[:, 1] * MAX_TILT_RAD
-        ud[:, cmd + 2] = applied[:, 2] * MAX_YAW_RATE_RADPS
-        ud[:, cmd + 3] = (applied[:, 3] + 1.0) * 0.5 * self.params.thrust_max_n
-        ud[:, rpm_sum : rpm_sum + 4] = 0.0
-        self._batch.step(nstep=self.n_substeps)
-        return ud[:, rpm_sum : rpm_sum + 4] / self.n_substeps
+    # ------------------------------------------------------------------ sensing
+    def _true_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The true ego states, obstacle positions and velocities of the kernel's last
+        call (views: (N, 13), (N, 3), (N, 3))."""
+        values = self._kernel.info
+        return values[_EGO].T, values[_OBSTACLE_POS].T, values[_OBSTACLE_VEL].T
 
-    def _ego_state(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """The true 13-states (N, 13), or those of ``rows``
-        (:func:`~cf_overtake.envs.core.ego_state`)."""
-        qpos, qvel = self._qpos, self._qvel
-        if rows is not None:
-            qpos, qvel = qpos[rows], qvel[rows]
-        return ego_state(qpos[:, 0:7], qvel[:, 0:6])
+    def _observe_measured(self, restarting: np.ndarray | None) -> None:
+        """The kernel's observations replaced by the measured ones (noise, delay lines;
+        worlds restarting now draw no noise before their reset's draws)."""
+        worlds = np.arange(self.num_envs) if restarting is None else np.flatnonzero(~restarting)
+        self._kernel.obs[:] = self._observe(*self._true_state(), worlds)
 
-    def _obstacle_state(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`Scenario.obstacle_state` of every world at its time (N, 3) x 2."""
-        duration = self._obstacle_duration
-        tau = np.minimum(np.maximum(time_s, 0.0), duration)
-        position = self._obstacle_start + self._obstacle_velocity * tau[:, None]
-        moving = (time_s < duration)[:, None]
-        return position, np.where(moving, self._obstacle_velocity, 0.0)
-
-    def _load_world(self, i: int) -> None:
-        """World i's pose into the scratch MjData the contact checks run on."""
-        self._scratch.qpos[:] = self._qpos[i]
-        self._scratch.mocap_pos[:] = self._mocap[i]
-
-    # ------------------------------------------------------------------ observation
     def _measure(
         self, i: int, state: np.ndarray, obstacle_pos: np.ndarray, obstacle_vel: np.ndarray
     ) -> tuple[Any, np.ndarray, np.ndarray]:
@@ -531,32 +584,12 @@ class CfOvertakeVectorEnv(VectorEnv):
         obstacle_vel: np.ndarray,
         worlds: np.ndarray,
     ) -> np.ndarray:
-        if not self._ideal_sensing:  # per world: noise draws and delay lines
-            state, obstacle_pos, obstacle_vel = state.copy(), obstacle_pos.copy(), obstacle_vel
-            obstacle_vel = obstacle_vel.copy()
-            for i in worlds:
-                measured = self._measure(int(i), state, obstacle_pos, obstacle_vel)
-                ego, pos, vel = self._observation_delay[i].push(measured)
-                state[i], obstacle_pos[i], obstacle_vel[i] = ego, pos, vel
-        return build_observation(state, self._target, obstacle_pos, obstacle_vel, self._prev_action)
-
-    def _start_info(self, rows: np.ndarray) -> dict[str, Any]:
-        """The info of the worlds ``rows`` as a reset reports it (their current state, no
-        events, no reward terms)."""
-        state = self._ego_state(rows)
-        time_s = self._steps[rows] * self.control_dt_s
-        obstacle_pos, obstacle_vel = self._obstacle_state(self._steps * self.control_dt_s)
-        obstacle_pos, obstacle_vel = obstacle_pos[rows], obstacle_vel[rows]
-        target = self._target[rows]
-        ev = Events.at_start(*distances(state, obstacle_pos, target))
-        rpm = np.full((len(rows), 4), self._hover_rpm)
-        return step_info(state, obstacle_pos, obstacle_vel, target, rpm, time_s, ev, {})
-
-    def _reset_info_rows(self, info: dict[str, Any], ids: np.ndarray) -> None:
-        """Overwrite the rows ``ids`` of a step's ``info`` with what a reset reports (the
-        new episode's state, no events, no reward terms), for worlds reset in that step."""
-        fresh = self._start_info(ids)
-        for key, value in info.items():
-            if key[0] == "_" or np.ndim(value) == 0:
-                continue
-            value[ids] = fresh.get(key, False if value.dtype == bool else 0.0)
+        """:func:`build_observation` of the measured states, those of ``worlds`` drawn
+        and pushed through their delay lines now (the others' true)."""
+        state, obstacle_pos, obstacle_vel = state.copy(), obstacle_pos.copy(), obstacle_vel.copy()
+        for i in worlds:
+            measured = self._measure(int(i), state, obstacle_pos, obstacle_vel)
+            ego, pos, vel = self._observation_delay[i].push(measured)
+            state[i], obstacle_pos[i], obstacle_vel[i] = ego, pos, vel
+        k = self._kernel
+        return build_observation(state, k.target, obstacle_pos, obstacle_vel, k.prev_action)

@@ -174,6 +174,11 @@ class NativeBatch:
         """Threads a step runs on."""
         return self._sim.threads_used
 
+    @property
+    def simulator(self) -> Simulator:
+        """The compiled simulator of the worlds (its thread pool steps them)."""
+        return self._sim
+
     def close(self) -> None:
         """Stop the thread pool."""
         self._sim.close()

@@ -31,41 +31,7 @@
 #include <string.h>
 
 #include "cf_native_layout.h"
-
-enum { CFN_ROTOR_SPEEDS = 0, CFN_ATTITUDE = 1 };
-enum { CFN_EULER = 0, CFN_RK4 = 1 };
-
-typedef struct {
-  double* p; /* NULL: absent */
-  long ws;   /* world stride (doubles) */
-  long es;   /* element stride (doubles) */
-} cfn_view;
-
-typedef struct {
-  int n_worlds;
-  int mode;
-  int integrator;
-  double dt; /* physics substep (s) */
-  /* state */
-  cfn_view time;     /* (1) s, may be absent */
-  cfn_view qpos;     /* (7) p (m), q (w first) */
-  cfn_view qvel;     /* (6) world velocity (m/s), body rates (rad/s) */
-  cfn_view ctrl;     /* (4) (Omega / U_max)^2 */
-  cfn_view act;      /* (4) lagged ctrl; absent: no lag */
-  cfn_view xfrc;     /* (6) world force (N) and torque (N m) at the centre of mass; may be absent */
-  cfn_view userdata; /* (USERDATA_SIZE) attitude loop rows (attitude mode) */
-  /* parameters */
-  cfn_view mass;    /* (1) kg */
-  cfn_view inertia; /* (3) principal moments (kg m^2) */
-  cfn_view gravity; /* (3) world gravity (m/s^2), e.g. (0, 0, -9.81) */
-  cfn_view rotor_x; /* (4) body x of each rotor (m) */
-  cfn_view rotor_y; /* (4) body y of each rotor (m) */
-  cfn_view gain;    /* (4) rotor force at ctrl 1 (N) */
-  cfn_view yaw;     /* (4) reaction torque about body z per unit force, signed (m) */
-  cfn_view tau;     /* (4) motor time constant (s); read only when act is present */
-} cfn_config;
-
-#define AT(v, w, k) ((v).p[(long)(w) * (v).ws + (long)(k) * (v).es])
+#include "cf_native.h"
 
 static const double MINVAL = 1e-15; /* mjMINVAL */
 
@@ -281,7 +247,7 @@ static void load_params(const cfn_config* c, long w, world_params* P) {
   }
 }
 
-static void step_world(const cfn_config* c, long w, int nstep) {
+void cfn_step_world(const cfn_config* c, long w, int nstep) {
   world_params P;
   load_params(c, w, &P);
   const double h = c->dt;
@@ -361,12 +327,17 @@ static void step_world(const cfn_config* c, long w, int nstep) {
   if (c->time.p != NULL) AT(c->time, w, 0) += nstep * h;
 }
 
-static void run_block(const cfn_config* c, long w0, long w1, int nstep) {
-  for (long w = w0; w < w1; w++) step_world(c, w, nstep);
+typedef struct {
+  const cfn_config* cfg;
+  int nstep;
+} physics_job;
+
+static void physics_block(void* ctx, long w0, long w1) {
+  const physics_job* j = (const physics_job*)ctx;
+  for (long w = w0; w < w1; w++) cfn_step_world(j->cfg, w, j->nstep);
 }
 
 /* ------------------------------------------------------------------ thread pool */
-typedef struct cfn_sim cfn_sim;
 typedef struct {
   cfn_sim* sim;
   int id;
@@ -381,13 +352,15 @@ struct cfn_sim {
   pthread_mutex_t mu;
   pthread_cond_t go, done;
   unsigned long generation;
-  int pending, stop, parts, nstep;
+  int pending, stop, parts;
+  long n_job; /* worlds of the job in flight */
+  cfn_job job;
+  void* ctx;
 };
 
-static void block_of(const cfn_sim* s, int part, long* w0, long* w1) {
-  long n = s->cfg.n_worlds;
-  *w0 = n * part / s->parts;
-  *w1 = n * (part + 1) / s->parts;
+static void block_of(long n, int parts, int part, long* w0, long* w1) {
+  *w0 = n * part / parts;
+  *w1 = n * (part + 1) / parts;
 }
 
 static void* worker_main(void* arg) {
@@ -402,12 +375,15 @@ static void* worker_main(void* arg) {
       return NULL;
     }
     seen = s->generation;
-    int part = me->id, parts = s->parts, nstep = s->nstep;
+    int part = me->id, parts = s->parts;
+    long n = s->n_job;
+    cfn_job job = s->job;
+    void* ctx = s->ctx;
     pthread_mutex_unlock(&s->mu);
     if (part < parts) {
       long w0, w1;
-      block_of(s, part, &w0, &w1);
-      run_block(&s->cfg, w0, w1, nstep);
+      block_of(n, parts, part, &w0, &w1);
+      job(ctx, w0, w1);
     }
     pthread_mutex_lock(&s->mu);
     if (--s->pending == 0) pthread_cond_signal(&s->done);
@@ -447,32 +423,44 @@ cfn_sim* cfn_create(const cfn_config* cfg, int n_threads, int min_block) {
 
 void cfn_configure(cfn_sim* s, const cfn_config* cfg) { s->cfg = *cfg; }
 
-int cfn_threads_used(const cfn_sim* s) {
-  long by_size = s->cfg.n_worlds / s->min_block;
+static int parts_for(const cfn_sim* s, long n_worlds) {
+  long by_size = n_worlds / s->min_block;
   if (by_size < 1) by_size = 1;
   return (int)(by_size < s->n_threads ? by_size : s->n_threads);
 }
 
-void cfn_step(cfn_sim* s, int nstep) {
-  int parts = cfn_threads_used(s);
+int cfn_threads_used(const cfn_sim* s) { return parts_for(s, s->cfg.n_worlds); }
+
+void cfn_run(cfn_sim* s, long n_worlds, cfn_job job, void* ctx) {
+  int parts = s == NULL ? 1 : parts_for(s, n_worlds);
   if (parts <= 1) {
-    run_block(&s->cfg, 0, s->cfg.n_worlds, nstep);
+    job(ctx, 0, n_worlds);
     return;
   }
   pthread_mutex_lock(&s->mu);
   s->parts = parts;
-  s->nstep = nstep;
+  s->n_job = n_worlds;
+  s->job = job;
+  s->ctx = ctx;
   s->pending = s->n_threads - 1;
   s->generation++;
   pthread_cond_broadcast(&s->go);
   pthread_mutex_unlock(&s->mu);
   long w0, w1;
-  block_of(s, 0, &w0, &w1);
-  run_block(&s->cfg, w0, w1, nstep);
+  block_of(n_worlds, parts, 0, &w0, &w1);
+  job(ctx, w0, w1);
   pthread_mutex_lock(&s->mu);
   while (s->pending > 0) pthread_cond_wait(&s->done, &s->mu);
   pthread_mutex_unlock(&s->mu);
 }
+
+void cfn_step(cfn_sim* s, int nstep) {
+  physics_job j = {&s->cfg, nstep};
+  cfn_run(s, s->cfg.n_worlds, physics_block, &j);
+}
+
+/* the configuration s steps (cf_env.c steps the same worlds) */
+const cfn_config* cfn_config_of(const cfn_sim* s) { return &s->cfg; }
 
 void cfn_destroy(cfn_sim* s) {
   if (s == NULL) return;
