@@ -69,6 +69,11 @@ def episode_scenario(
     :raises ValueError: on a bad option, or an episode lost before it starts (the start
         inside the keep-out, or the other drone parked with the target inside it).
     """
+    if not options:  # the common case (every autoreset): the defaults, checked by the env
+        scenario = _make_scenario(default, default_jitter_m, {}, rng)
+        if keep_out_m is not None:
+            _check_reachable(scenario, keep_out_m)
+        return scenario
     check_reset_options(options)
     overrides = dict(options)
     spec = overrides.pop("scenario", default)

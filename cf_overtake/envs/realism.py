@@ -35,6 +35,7 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -185,12 +186,12 @@ class DomainRandomization:
             return cls(**{k: _number(f"randomize[{k!r}]", v) for k, v in value.items()})
         raise TypeError(f"randomize must be a DomainRandomization, a dict or None, got {value!r}")
 
-    @property
+    @cached_property  # read at every reset; the instance is frozen
     def active(self) -> bool:
         """Whether any parameter is randomised."""
         return any(getattr(self, f.name) > 0 for f in fields(self))
 
-    @property
+    @cached_property
     def varies_rotors(self) -> bool:
         """Whether the rotors' gains differ from the drawn Ct's (per motor, or over time)."""
         return self.motor > 0 or self.battery_sag > 0
