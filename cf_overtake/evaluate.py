@@ -24,6 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cf_overtake.coverage import coverage_table
+from cf_overtake.envs.actions import MAX_TILT_RAD, ControlMode, setpoint_steps_deg
 from cf_overtake.jsonio import to_jsonable, write_json
 from cf_overtake.parallel import Executor, ExecutorSpec, TaskFailure
 
@@ -148,6 +149,9 @@ class EpisodeResult:
     :param start_m: the episode's start (after jitter), ``target_m`` its target (world,
         m), ``obstacle_speed_mps`` the obstacle's speed while it moves (0: it hovers);
         read by :func:`cf_overtake.coverage.coverage_table`.
+    :param setpoint_step_rms_deg: attitude mode: how much the roll and pitch setpoints
+        changed per step, RMS, from the hover the episode starts at (deg);
+        ``setpoint_step_max_deg`` the largest change (None in rotor-speed mode).
     """
 
     seed: int
@@ -167,6 +171,8 @@ class EpisodeResult:
     start_m: list[float] | None = None
     target_m: list[float] | None = None
     obstacle_speed_mps: float | None = None
+    setpoint_step_rms_deg: float | None = None
+    setpoint_step_max_deg: float | None = None
 
     def summary(self) -> dict[str, Any]:
         """The episode's figures for the JSON (no trajectories, no per-step times)."""
@@ -186,6 +192,8 @@ class EpisodeResult:
             "start_m": self.start_m,
             "target_m": self.target_m,
             "obstacle_speed_mps": self.obstacle_speed_mps,
+            "setpoint_step_rms_deg": self.setpoint_step_rms_deg,
+            "setpoint_step_max_deg": self.setpoint_step_max_deg,
         }
 
 
@@ -231,8 +239,12 @@ def run_episode(
     if frames is not None:
         frames.append(env.render())
     steps, success, collision, crashed = 0, False, False, False
+    attitude = env.unwrapped.control is ControlMode.ATTITUDE
+    tilts = [env.unwrapped.hover_action[:2]]  # roll, pitch as sent (normalised)
     while True:
         action = policy.act(obs)
+        if attitude:
+            tilts.append(np.asarray(action[:2], dtype=float))
         diag = policy.diagnostics
         compute.append(float(diag.compute_ms))
         statuses[diag.status] = statuses.get(diag.status, 0) + 1
@@ -257,6 +269,11 @@ def run_episode(
         crashed = crashed or bool(info.get("out_of_bounds")) or bool(info.get("floor_contact"))
         if terminated or truncated:
             break
+    step_rms, step_max = (
+        setpoint_steps_deg(np.degrees(MAX_TILT_RAD * np.asarray(tilts)))
+        if attitude
+        else (None, None)
+    )
     return EpisodeResult(
         seed=seed,
         success=success and not collision,
@@ -275,6 +292,8 @@ def run_episode(
         start_m=[float(v) for v in scenario.start_m],
         target_m=[float(v) for v in scenario.target_m],
         obstacle_speed_mps=float(np.linalg.norm(scenario.obstacle_velocity_mps)) if moving else 0.0,
+        setpoint_step_rms_deg=step_rms,
+        setpoint_step_max_deg=step_max,
     )
 
 
@@ -293,6 +312,23 @@ def _build_worker(config: EvalConfig) -> Callable[[int], EpisodeResult]:
 
 
 # ---------------------------------------------------------------- metrics
+def _setpoint_steps(results: list[EpisodeResult]) -> dict[str, float | None] | None:
+    """Attitude mode: the roll / pitch setpoint steps over all episodes (deg): the RMS
+    pooled over every step, the median of the episodes' RMS, and the largest step;
+    None in rotor-speed mode."""
+    rows = [r for r in results if r.setpoint_step_rms_deg is not None]
+    if not rows:
+        return None
+    rms = np.array([r.setpoint_step_rms_deg for r in rows], dtype=float)
+    weights = np.array([r.steps for r in rows], dtype=float)
+    ok = np.isfinite(rms)
+    return {
+        "rms": float(np.sqrt(np.average(rms[ok] ** 2, weights=weights[ok]))) if ok.any() else None,
+        "episode_rms_median": float(np.median(rms[ok])) if ok.any() else None,
+        "max": float(np.nanmax([r.setpoint_step_max_deg for r in rows])) if ok.any() else None,
+    }
+
+
 def _rate(flags: list[bool]) -> float | None:
     return float(np.mean(flags)) if flags else None
 
@@ -367,6 +403,7 @@ def aggregate(results: list[EpisodeResult], budget_ms: float) -> dict[str, Any]:
             "median": stat(seps, np.median),
         },
         "time_to_target_s": {"median": stat(ttt, np.median), "max": stat(ttt, np.max)},
+        "setpoint_steps_deg": _setpoint_steps(results),
         "control_effort_krpm2_per_step": (
             float(np.mean([r.control_effort_krpm2 for r in results])) if n else None
         ),

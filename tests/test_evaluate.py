@@ -232,3 +232,56 @@ def test_episode_limit_and_cli_defaults_come_from_their_single_source(load_scrip
     assert args.jitter == DEFAULT_ENV_OPTIONS["start_jitter_m"]
     assert args.mass_rand == DEFAULT_ENV_OPTIONS["randomize"]["mass"]
     assert (args.observation_delay, args.motor_lag, args.inertia_rand) == (0, 0.0, 0.0)
+
+
+class _Zigzag:
+    """Attitude mode: roll setpoint alternating +-2 deg about level from the first step,
+    pitch 0, thrust near hover (known setpoint steps)."""
+
+    def __init__(self) -> None:
+        from cf_overtake.envs.actions import MAX_TILT_RAD
+        from cf_overtake.policies import PolicyDiagnostics
+
+        self._roll = np.radians(2.0) / MAX_TILT_RAD
+        self._k = 0
+        self._diag = PolicyDiagnostics(compute_ms=0.01)
+
+    def reset(self) -> None:
+        self._k = 0
+
+    def act(self, obs):  # noqa: ANN001, ANN201
+        self._k += 1
+        sign = 1.0 if self._k % 2 else -1.0
+        return np.array([sign * self._roll, 0.0, 0.0, -0.3], np.float32)
+
+    @property
+    def diagnostics(self):  # noqa: ANN201
+        return self._diag
+
+
+def test_setpoint_steps_are_measured_from_the_hover_in_attitude_mode(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import cf_overtake.evaluate as ev
+    from cf_overtake.envs.actions import setpoint_steps_deg
+
+    monkeypatch.setattr(ev, "_make_policy", lambda config, env=None: _Zigzag())
+    config = EvalConfig(episodes=1, workers=1, max_steps=10, env_options={"control": "attitude"})
+    metrics = evaluate(config, progress=False)
+    steps = metrics["setpoint_steps_deg"]
+    # from level to +2 deg (2 deg on roll, 0 on pitch), then 4 deg steps on roll
+    expected = np.sqrt((2.0**2 + 9 * 4.0**2) / 20)
+    assert steps["rms"] == pytest.approx(expected, rel=1e-5)
+    assert steps["max"] == pytest.approx(4.0, rel=1e-5)
+    assert metrics["per_episode"][0]["setpoint_step_max_deg"] == pytest.approx(4.0, rel=1e-5)
+    # rotor speeds: no setpoints, no figure
+    assert (
+        evaluate(EvalConfig(episodes=1, workers=1, max_steps=3), progress=False)[
+            "setpoint_steps_deg"
+        ]
+        is None
+    )
+    # non-finite setpoints are left out, not averaged in
+    rms, largest = setpoint_steps_deg(np.array([[0.0, 0.0], [1.0, 0.0], [np.nan, 0.0], [3.0, 0.0]]))
+    assert rms == pytest.approx(np.sqrt(1 / 2)) and largest == 1.0
+    assert all(np.isnan(setpoint_steps_deg(np.zeros((1, 2)))))

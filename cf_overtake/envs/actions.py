@@ -56,6 +56,7 @@ __all__ = [
     "action_to_attitude",
     "attitude_to_action",
     "check_action",
+    "setpoint_steps_deg",
 ]
 
 MAX_TILT_RAD = math.radians(30.0)
@@ -198,3 +199,17 @@ def attitude_to_action(command: AttitudeCommand, params: CrazyflieParams) -> np.
         ]
     )
     return _finite("attitude command", a).astype(np.float32)
+
+
+def setpoint_steps_deg(roll_pitch_deg: np.ndarray) -> tuple[float, float]:
+    """How much roll and pitch setpoints change per control step: the RMS over both
+    angles and all steps, and the largest change (deg). Steps with a non-finite
+    setpoint are left out; (NaN, NaN) when none remains.
+
+    :param roll_pitch_deg: the setpoints in the order sent (T, 2) (deg).
+    """
+    steps = np.diff(np.asarray(roll_pitch_deg, dtype=float), axis=0)
+    steps = steps[np.all(np.isfinite(steps), axis=1)]
+    if not steps.size:
+        return math.nan, math.nan
+    return float(np.sqrt(np.mean(steps**2))), float(np.abs(steps).max())

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cf_overtake.envs.actions import setpoint_steps_deg
 from cf_overtake.hardware.flight_config import FlightResult, Phase
 from cf_overtake.hardware.telemetry import FlightLog
 
@@ -41,9 +42,7 @@ def summarise_flight(result: FlightResult, log: FlightLog, compute_ms: list[floa
             np.nanmax(columns["obstacle_tracking_error_m"][policy])
         )
     r.final_distance_to_target_m = float(columns["dist_target_m"][policy][-1])
-    angles = np.stack([columns["setpoint_roll_deg"][policy], columns["setpoint_pitch_deg"][policy]])
-    steps = np.diff(angles, axis=1)
-    steps = steps[:, np.all(np.isfinite(steps), axis=0)]
-    if steps.size:
-        r.setpoint_step_rms_deg = float(np.sqrt(np.mean(steps**2)))
-        r.setpoint_step_max_deg = float(np.abs(steps).max())
+    angles = np.stack(
+        [columns["setpoint_roll_deg"][policy], columns["setpoint_pitch_deg"][policy]], axis=1
+    )
+    r.setpoint_step_rms_deg, r.setpoint_step_max_deg = setpoint_steps_deg(angles)

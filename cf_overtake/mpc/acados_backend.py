@@ -14,7 +14,7 @@ import numpy as np
 from cf_overtake.dynamics import POS
 from cf_overtake.mpc.acados_cache import cache_root, load_solver
 from cf_overtake.mpc.acados_io import FastIO
-from cf_overtake.mpc.acados_ocp import N_PARAMS, STAGE0_OFFSET_M
+from cf_overtake.mpc.acados_ocp import N_PARAMS, STAGE0_OFFSET_M, solver_nx
 from cf_overtake.mpc.backend import SolveRequest
 from cf_overtake.mpc.problem import ProblemData
 from cf_overtake.mpc.solution import BackendSolution
@@ -33,7 +33,9 @@ class AcadosRtiBackend:
     def __init__(self, problem: ProblemData) -> None:
         self.problem = problem
         self._solver, self.built_solver = load_solver(problem)
-        self._io = FastIO(self._solver, problem.N, problem.nx, problem.nu)
+        # with the change cost the solver's state ends with the control before (acados_ocp)
+        self._nx_solver = solver_nx(problem)
+        self._io = FastIO(self._solver, problem.N, self._nx_solver, problem.nu)
         # acados multiplies each stage cost by its time step (0.02 s) but not the terminal
         # cost; undo that so the OCP is exactly the one IPOPT solves (measured: with the
         # scaling the terminal cost weighed 50x more and the first controls saturated).
@@ -42,13 +44,6 @@ class AcadosRtiBackend:
             self._io.set_cost(k, b"scaling", one)
         self._first = True
         self._yref_target: np.ndarray | None = None
-        if problem.has_change_cost:  # stage 0's control weight is R + S (stage0_control_target)
-            nx, nu = problem.nx, problem.nu
-            w0 = np.zeros((nx + nu, nx + nu))
-            w0[:nx, :nx] = problem.Q
-            w0[nx:, nx:] = np.diag(np.diag(problem.R) + np.diag(problem.S))
-            self._io.set_cost(0, b"W", np.ascontiguousarray(w0))
-            self._yref0 = np.zeros(nx + nu)
 
     def reset(self) -> None:
         """The next solve starts cold: solver memory cleared, warm-up iterations.
@@ -62,38 +57,31 @@ class AcadosRtiBackend:
     def _set_target(self, x_trg: np.ndarray, disturbance: np.ndarray) -> None:
         """yref of every stage: the target state and the steady control under the
         disturbance estimate (``ProblemData.control_reference``); only when they changed."""
-        yref = np.ascontiguousarray(
-            np.r_[x_trg, self.problem.control_reference(disturbance)], dtype=float
-        )
+        p = self.problem
+        change = np.zeros(p.nu if p.has_change_cost else 0)  # du_k - du_{k-1}: towards 0
+        yref = np.ascontiguousarray(np.r_[x_trg, p.control_reference(disturbance), change])
         if self._yref_target is not None and np.array_equal(self._yref_target, yref):
             return
-        first = 1 if self.problem.has_change_cost else 0  # stage 0: _set_stage0
-        for k in range(first, self.problem.N):
+        for k in range(self.problem.N):
             self._io.set_cost(k, b"yref", yref)
         self._io.set_cost(self.problem.N, b"yref", np.ascontiguousarray(x_trg, dtype=float))
         self._yref_target = yref
-
-    def _set_stage0(self, x_trg: np.ndarray, disturbance: np.ndarray, du_prev: np.ndarray) -> None:
-        """Stage 0's yref with the change cost: the control part m of
-        ``ProblemData.stage0_control_target`` (its weight R + S is set once)."""
-        p = self.problem
-        _, m = p.stage0_control_target(p.control_reference(disturbance), du_prev)
-        y = self._yref0
-        y[: p.nx], y[p.nx :] = x_trg, m
-        self._io.set_cost(0, b"yref", y)
 
     def solve(self, request: SolveRequest) -> BackendSolution:
         """One RTI step (preparation + feedback) from the request's initial guess."""
         io = self._io
         self._set_target(request.x_trg, request.disturbance)
-        if self.problem.has_change_cost:
-            self._set_stage0(request.x_trg, request.disturbance, request.du_prev)
-        io.x_in[:] = request.x_guess
+        nx = self.problem.nx
+        io.x_in[:, :nx] = request.x_guess
+        if self._nx_solver > nx:  # stage k's control before: du_prev, then the guess's
+            io.x_in[0, nx:] = request.du_prev
+            io.x_in[1:, nx:] = request.du_guess
         io.u_in[:] = request.du_guess
         io.p_in[:, :3] = request.obstacle
         io.p_in[0, :3] = request.x0[POS] + STAGE0_OFFSET_M
         io.p_in[:, 3:] = request.disturbance
-        io.x0[:] = request.x0
+        io.x0[:nx] = request.x0
+        io.x0[nx:] = request.du_prev[: self._nx_solver - nx]
         io.push()
         config = self.problem.config
         n_iter = config.rti_warmup_iterations if self._first else config.rti_iterations
@@ -107,7 +95,7 @@ class AcadosRtiBackend:
         if status not in (0, 2):  # a failed QP leaves the solver's memory unusable
             self._solver.reset()
             self._first = True
-        X, U = io.x_out.copy(), io.u_out.copy()
+        X, U = io.x_out[:, :nx].copy(), io.u_out.copy()
         ok = status in (0, 2) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
         return BackendSolution(
             success=ok, states=X, du=U, iterations=n_iter, message=f"acados status {status}"

@@ -17,7 +17,7 @@ from cf_overtake.dynamics import POS
 from cf_overtake.mpc.acados_env import acados_template
 from cf_overtake.mpc.problem import ProblemData
 
-__all__ = ["build_ocp", "N_PARAMS", "STAGE0_OFFSET_M"]
+__all__ = ["build_ocp", "solver_nx", "N_PARAMS", "STAGE0_OFFSET_M"]
 
 _H_UPPER_M2 = 100.0
 """Upper bound of the squared obstacle distance (m^2): inactive (|p| <= 1.5 m keeps the
@@ -34,6 +34,12 @@ N_PARAMS = 6
 """Per-stage parameters: obstacle position (3), acceleration disturbance (3)."""
 
 
+def solver_nx(problem: ProblemData) -> int:
+    """Size of the solver's state: the model's, followed, with the change cost
+    (``ProblemData.S``), by the scaled control of the stage before (nu)."""
+    return problem.nx + (problem.nu if problem.has_change_cost else 0)
+
+
 def build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     """The ``AcadosOcp`` of the problem in :mod:`cf_overtake.mpc.problem`.
 
@@ -43,17 +49,20 @@ def build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     cfg, N = problem.config, problem.N
     ocp = at.AcadosOcp()
 
-    # ---- model: x = zeta, u = scaled rotor-speed deviation,
-    #      p = (obstacle position (m), acceleration disturbance (world, m/s^2))
-    NX, NU = problem.nx, problem.nu
-    x = ca.SX.sym("x", NX)
+    # ---- model: x = zeta (and, with the change cost, the control before: du_{k-1}),
+    #      u = scaled controls, p = (obstacle position (m), acceleration disturbance
+    #      (world, m/s^2))
+    NX, NU, NXS = problem.nx, problem.nu, solver_nx(problem)
+    change = NXS > NX
+    x = ca.SX.sym("x", NXS)
     du = ca.SX.sym("du", NU)
     p = ca.SX.sym("p", N_PARAMS)
     obstacle, disturbance = p[:3], p[3:]
     model = at.AcadosModel()
     model.name = f"cf_overtake_{problem.model.value}"
     model.x, model.u, model.p = x, du, p
-    model.disc_dyn_expr = problem.dynamics(x, du, disturbance)
+    x_next = problem.dynamics(x[:NX], du, disturbance)
+    model.disc_dyn_expr = ca.vertcat(x_next, du) if change else x_next
     if cfg.obstacle_avoidance:  # (5): the sphere, or the ellipsoid on its scale
         dist2 = problem.keepout_h(x[POS] - obstacle)
         model.con_h_expr = dist2
@@ -61,21 +70,30 @@ def build_ocp(problem: ProblemData, export_dir: Path) -> Any:
     ocp.model = model
     ocp.parameter_values = np.r_[STAGE0_OFFSET_M, np.zeros(3)]
 
-    # ---- objective: linear least squares on (zeta - zeta_trg, du), terminal Q_N
-    ny = NX + NU
+    # ---- objective: linear least squares on (zeta - zeta_trg, du[, du - du_{k-1}]),
+    #      terminal Q_N
+    NC = NXS - NX  # change terms
+    ny = NX + NU + NC
     ocp.cost.cost_type = "LINEAR_LS"
     ocp.cost.cost_type_e = "LINEAR_LS"
-    ocp.cost.Vx = np.vstack([np.eye(NX), np.zeros((NU, NX))])
-    ocp.cost.Vu = np.vstack([np.zeros((NX, NU)), np.eye(NU)])
-    ocp.cost.W = np.block([[problem.Q, np.zeros((NX, NU))], [np.zeros((NU, NX)), problem.R]])
+    Vx, Vu = np.zeros((ny, NXS)), np.zeros((ny, NU))
+    Vx[:NX, :NX] = np.eye(NX)
+    Vu[NX : NX + NU] = np.eye(NU)
+    W = np.zeros((ny, ny))
+    W[:NX, :NX], W[NX : NX + NU, NX : NX + NU] = problem.Q, problem.R
+    if change:
+        Vx[NX + NU :, NX:] = -np.eye(NU)
+        Vu[NX + NU :] = np.eye(NU)
+        W[NX + NU :, NX + NU :] = problem.S
+    ocp.cost.Vx, ocp.cost.Vu, ocp.cost.W = Vx, Vu, W
     ocp.cost.yref = np.zeros(ny)
-    ocp.cost.Vx_e = np.eye(NX)
+    ocp.cost.Vx_e = np.eye(NX, NXS)
     ocp.cost.W_e = problem.Q_terminal
     ocp.cost.yref_e = np.zeros(NX)
 
     # ---- constraints: x0 (3), control bounds (7), hard positions and soft v/omega (6)
     con = ocp.constraints
-    con.x0 = np.zeros(NX)
+    con.x0 = np.zeros(NXS)
     con.idxbu = np.arange(NU)
     con.lbu, con.ubu = problem.du_min, problem.du_max
     idxbx = np.r_[np.arange(NX)[POS], problem.soft_idx]

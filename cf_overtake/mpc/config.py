@@ -193,10 +193,11 @@ class MPCConfig:
     :param attitude_q_diag: state weights of the attitude model (9,).
     :param attitude_r_diag: control weights of the attitude model (4,).
     :param attitude_change_r_diag: weights S (4,) of the attitude model's cost on the
-        change of the first control from the one in flight, 1/2 |du_0 - du_prev|_S^2,
-        in the units of ``attitude_r_diag`` (zeros: the report's OCP, no such term). The
-        control in flight is the last one sent: a plan that starts from hover cannot ask
-        for the full tilt in one step, while the position loop (R) stays as stiff.
+        change of each control from the one before it, 1/2 |du_k - du_{k-1}|_S^2, the
+        first measured from the control in flight (the last one sent), in the units of
+        ``attitude_r_diag`` (zeros: the report's OCP, no such term). It smooths the
+        setpoints (a plan from hover cannot ask for the full tilt in one step) and leaves
+        the position loop (R) as stiff.
     :param max_tilt_rad: bound on the roll and pitch setpoints (rad).
     :param max_yaw_rate_radps: bound on the yaw-rate setpoint (rad/s).
     :param ipopt_max_iter: iteration cap for the IPOPT solvers (-).

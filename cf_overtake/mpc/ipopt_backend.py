@@ -67,9 +67,10 @@ def build_opti(problem: ProblemData, max_iter: int, *, expand: bool) -> _OptiHan
         J += cfg.slack_l1 * ca.sum1(S[:, k]) + 0.5 * cfg.slack_l2 * ca.sumsqr(S[:, k])
     dxN = X[:, N] - x_trg
     J += 0.5 * ca.bilin(QN, dxN, dxN)
-    if problem.has_change_cost:
-        change = DU[:, 0] - du_prev
-        J += 0.5 * ca.bilin(problem.S, change, change)
+    if problem.has_change_cost:  # each control from the one before, the first from du_prev
+        for k in range(N):
+            change = DU[:, k] - (du_prev if k == 0 else DU[:, k - 1])
+            J += 0.5 * ca.bilin(problem.S, change, change)
     opti.minimize(J)
 
     # ---- dynamics: close the gaps (4)

@@ -4,7 +4,7 @@ Each back-end (IPOPT via Opti, acados) builds the same problem from a
 :class:`ProblemData`, so they solve the same NLP and their closed-loop costs compare.
 
     min   sum_{k<N} 1/2 (|x_k - x_trg|_Q^2 + |du_k - du_ss(d)|_R^2) + 1/2 |x_N - x_trg|_{Q_N}^2
-          + 1/2 |du_0 - du_prev|_S^2 + sum_k (slack_l1 * s_k + 1/2 slack_l2 * s_k^2)
+          + sum_{k<N} 1/2 |du_k - du_{k-1}|_S^2 + sum_k (slack_l1 * s_k + 1/2 slack_l2 * s_k^2)
     s.t.  x_0 = x_bar                                                   (3)
           x_{k+1} = F(x_k, u(du_k), d)                    k < N          (4)
           |p_k - o_k|_W^2 >= r_min^2                       1 <= k <= N    (5), hard
@@ -18,10 +18,12 @@ the smallest r_i' (:meth:`ProblemData.keepout_h`): the same set as
 sum_i ((p - o)_i / r_i')^2 >= 1, on the sphere's scale (m^2). d an estimated constant
 acceleration disturbance, du_ss(d) the steady hover control of the model under d
 (:meth:`ProblemData.control_reference`; 0, the nominal hover, when
-``offset_free_reference`` is off). du_prev is the control in flight (the last one sent)
-and S its weight (``attitude_change_r_diag``; zero for the rotor model and by default,
-the report's OCP). Stage 0 carries no path constraint: its state is fixed by
-(3). The factor 1/2 is acados' convention; it does not change the minimiser.
+``offset_free_reference`` is off). du_{-1} is the control in flight (the last one
+sent) and S the weight on each change (``attitude_change_r_diag``; zero for the rotor
+model and by default, the report's OCP): on every stage, not the first alone, so that
+the plan does not keep deferring a jump it is charged for only at stage 0. Stage 0
+carries no path constraint: its state is fixed by (3). The factor 1/2 is acados'
+convention; it does not change the minimiser.
 
 Two models (:class:`cf_overtake.mpc.config.ModelName`):
 
@@ -197,27 +199,15 @@ class ProblemData:
 
     @property
     def S(self) -> np.ndarray:
-        """Weight on the change of the first control from the one in flight (nu, nu)."""
+        """Weight on the change of each control from the one before it (nu, nu)."""
         if self.is_rotor:
             return np.zeros((self.nu, self.nu))
         return np.diag(self.config.attitude_change_r_diag)
 
     @property
     def has_change_cost(self) -> bool:
-        """Whether the OCP has the term 1/2 |du_0 - du_prev|_S^2 (S not zero)."""
+        """Whether the OCP has the terms 1/2 |du_k - du_{k-1}|_S^2 (S not zero)."""
         return bool(np.any(self.S))
-
-    def stage0_control_target(
-        self, reference: np.ndarray, du_prev: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Stage 0's control cost as one least-squares term: R |u - r|^2 + S |u - p|^2
-        = (R + S) |u - m|^2 + const with m = (R r + S p) / (R + S) (R, S diagonal).
-
-        :returns: the diagonal of R + S (nu,) and m (nu,) (scaled controls).
-        """
-        r, s = np.diag(self.R), np.diag(self.S)
-        w = r + s
-        return w, (r * reference + s * du_prev) / w
 
     @property
     def Q_terminal(self) -> np.ndarray:
