@@ -99,7 +99,7 @@ static void before_physics(const cfe_config* c, long w, int head) {
     for (int k = 0; k < 4; k++) applied[k] = ap[k];
   for (int k = 0; k < 4; k++) c->prev_action[4 * w + k] = a[k];
   if (c->has_sag) {
-    double sag = fmax(0.0, 1.0 - c->sag_per_s[w] * ((double)c->steps[w] * c->control_dt));
+    double sag = cfn_max(1.0 - c->sag_per_s[w] * ((double)c->steps[w] * c->control_dt), 0.0);
     for (int k = 0; k < 4; k++) AT(c->gain, w, k) = c->gain0[4 * w + k] * sag;
   }
   if (c->mode == CFN_ROTOR_SPEEDS) { /* the single env's plain-float map */
@@ -149,7 +149,7 @@ static int ego_state(const cfe_config* c, long w, double s[13]) {
 /* Scenario.obstacle_state at time t (s) */
 static void obstacle_state(const cfe_config* c, long w, double t, double pos[3], double vel[3]) {
   double duration = c->obstacle_duration[w];
-  double tau = fmin(fmax(t, 0.0), duration);
+  double tau = cfn_min(cfn_max(t, 0.0), duration);
   for (int k = 0; k < 3; k++) {
     pos[k] = c->obstacle_start[3 * w + k] + c->obstacle_velocity[3 * w + k] * tau;
     vel[k] = t < duration ? c->obstacle_velocity[3 * w + k] : 0.0;
@@ -247,7 +247,7 @@ static void after_physics(const cfe_config* c, long w) {
     if (z < c->floor_check && !floor_contact) { /* the cylinder's lowest point */
       double az = 1.0 - 2.0 * (s[4] * s[4] + s[5] * s[5]); /* world z of body z */
       double lowest = z - c->ego_half_height * fabs(az)
-                      - c->ego_radius * sqrt(fmax(0.0, 1.0 - az * az));
+                      - c->ego_radius * sqrt(cfn_max(1.0 - az * az, 0.0));
       if (lowest < -c->floor_band) floor_contact = 1;
       else if (lowest <= c->floor_band) near |= NEAR_FLOOR;
     }
@@ -308,7 +308,7 @@ long long cfe_step(cfn_sim* sim, const cfe_config* c, int head, int phase) {
       if (!isfinite(a)) return -1;
       if (fabs(a) > c->action_tolerance) return -2;
     }
-    for (long i = 0; i < 4 * n; i++) c->actions[i] = fmin(fmax(c->actions[i], -1.0), 1.0);
+    for (long i = 0; i < 4 * n; i++) c->actions[i] = cfn_min(cfn_max(c->actions[i], -1.0), 1.0);
   }
   if (phase == CFE_ALL && sim == NULL) return -3;
   step_job j = {c, sim == NULL ? NULL : cfn_config_of(sim), head, phase};

@@ -40,7 +40,7 @@ static const double RAD2DEG = 180.0 / 3.14159265358979323846;
 static const double DEG2RAD = 3.14159265358979323846 / 180.0;
 
 static double wrap_deg(double a) { return a - 360.0 * floor((a + 180.0) / 360.0); }
-static double clip(double x, double lo, double hi) { return fmin(fmax(x, lo), hi); }
+static double clip(double x, double lo, double hi) { return cfn_min(cfn_max(x, lo), hi); }
 
 /* attitude_native's cf_attitude_control, expression for expression; rotor speeds of
  * this substep are added to RPM_SUM, the motor controls written to ctrl. */
@@ -102,7 +102,7 @@ static void attitude_control(double* u, const double q[4], const double w[3], do
   double excess = top - u[ROTOR_THRUST_MAX_N];
   for (int i = 0; i < 4; i++) {
     double f = excess > 0 ? thrust[i] - excess : thrust[i];
-    f = fmax(f, 0.0);
+    f = cfn_max(f, 0.0);
     double rpm = sqrt(f / u[CT]);
     double r = rpm / u[RPM_MAX];
     ctrl[i] = r * r;
@@ -232,7 +232,7 @@ static void load_params(const cfn_config* c, long w, world_params* P) {
   P->has_lag = c->act.p != NULL;
   if (P->has_lag) {
     for (int k = 0; k < 4; k++) { /* MuJoCo's filterexact: act += tau (1 - e^(-h/tau)) act' */
-      double tau = fmax(MINVAL, AT(c->tau, w, k));
+      double tau = cfn_max(AT(c->tau, w, k), MINVAL);
       P->tau[k] = tau;
       P->lag[k] = tau * (1 - exp(-c->dt / tau));
     }

@@ -35,6 +35,11 @@ typedef struct {
   cfn_view tau;     /* (4) motor time constant (s); read only when act is present */
 } cfn_config;
 
+/* fmax(x, lo) and fmin(x, hi) for bounds that are not NaN, written as comparisons
+ * (at -std=c99 fmin / fmax are library calls): the same results, a NaN x included */
+static inline double cfn_max(double x, double lo) { return x >= lo ? x : lo; }
+static inline double cfn_min(double x, double hi) { return x <= hi ? x : hi; }
+
 #define AT(v, w, k) ((v).p[(long)(w) * (v).ws + (long)(k) * (v).es])
 
 typedef struct cfn_sim cfn_sim;
