@@ -179,7 +179,6 @@ class CfOvertakeVectorEnv(VectorEnv):
         if env_kwargs.get("render_mode") is not None:
             raise ValueError("the batched env does not render; use gym.make for videos")
         self.physics = PhysicsBackend.coerce(physics)
-        Batch = _batch_class()
         # The single env validates the arguments and holds the scene, settings and the
         # scratch MjData the contact checks run on.
         self._template = CfOvertakeEnv(**env_kwargs)
@@ -217,17 +216,7 @@ class CfOvertakeVectorEnv(VectorEnv):
         ids = scene.SceneIds.of(model)
         self._ids = ids
         n = self.num_envs
-        threads = num_threads if num_threads is not None else min(n, os.cpu_count() or 1)
-        match self.physics:
-            case PhysicsBackend.MUJOCO:
-                if not self._rotor_mode:
-                    install_callback()  # the batch runs the compiled PID; no fallback
-                self._batch = Batch(model, n, int(threads))
-            case PhysicsBackend.NATIVE:  # the same rows and PID, integrated in C
-                self._batch = NativeBatch(model, n, int(threads), control=self.control)
-            case other:  # pragma: no cover - coerce() admits only the above
-                raise ValueError(f"unknown physics backend {other!r}")
-        b = self._batch
+        self._batch = b = self._make_batch(model, num_threads)
         self._qpos, self._act, self._mocap = b.bind("qpos"), b.bind("act"), b.bind("mocap_pos")
         self._userdata = b.bind("userdata")
         self._xfrc = b.bind("xfrc_applied") if self._downwash is not None else None
@@ -276,6 +265,22 @@ class CfOvertakeVectorEnv(VectorEnv):
         keys = (*(key for key in INFO_COLUMNS if key != "reward"), *_INFO_FLAGS)
         self._masks = {f"_{key}": np.ones(n, dtype=bool) for key in keys}
         self._reset_worlds(np.arange(n), {})
+
+    def _make_batch(self, model: Any, num_threads: int | None) -> Any:
+        """The worlds' batched physics of :attr:`physics` (its threads: one per CPU, at
+        most one per world, unless ``num_threads``)."""
+        n = self.num_envs
+        threads = int(num_threads if num_threads is not None else min(n, os.cpu_count() or 1))
+        match self.physics:
+            case PhysicsBackend.MUJOCO:
+                Batch = _batch_class()
+                if not self._rotor_mode:
+                    install_callback()  # the batch runs the compiled PID; no fallback
+                return Batch(model, n, threads)
+            case PhysicsBackend.NATIVE:  # the same rows and PID, integrated in C
+                return NativeBatch(model, n, threads, control=self.control)
+            case other:  # pragma: no cover - coerce() admits only the above
+                raise ValueError(f"unknown physics backend {other!r}")
 
     def _make_kernel(self, k: Mapping[str, Any], hold_steps: int) -> EnvKernel:
         """The compiled env step over this batch's state rows (``k``: the template's

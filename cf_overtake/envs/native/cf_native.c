@@ -134,7 +134,13 @@ static void quat2mat(double R[9], const double q[4]) {
 
 /* mju_normalize4 (into out; in may equal out) */
 static void normalize4(double out[4], const double in[4]) {
-  double n = sqrt(in[0] * in[0] + in[1] * in[1] + in[2] * in[2] + in[3] * in[3]);
+  double s = in[0] * in[0] + in[1] * in[1] + in[2] * in[2] + in[3] * in[3];
+  if (fabs(s - 1) < MINVAL) { /* then |sqrt(s) - 1| < 6.2e-16 < MINVAL: left as is, */
+    if (out != in)            /* as below, without the square root (the common case) */
+      for (int k = 0; k < 4; k++) out[k] = in[k];
+    return;
+  }
+  double n = sqrt(s);
   if (n < MINVAL) {
     out[0] = 1; out[1] = out[2] = out[3] = 0;
   } else if (fabs(n - 1) > MINVAL) {
