@@ -37,10 +37,12 @@ def test_teacher_knows_the_episode_only_when_privileged(privileged: bool) -> Non
         assert noisy  # the env's estimator noise is on
         if privileged:
             assert expert.env.action_delay_steps == conditions.action_delay_steps
+            assert expert.env.action_delay_range_steps is None  # told: nothing to estimate
             assert expert.disturbance_mps2[2] == pytest.approx(conditions.hover_disturbance_mps2())
             np.testing.assert_allclose(view[0:3], info["ego_state"][0:3], atol=1e-6)
         else:
             assert expert.env.action_delay_steps == 1
+            assert expert.env.action_delay_range_steps == (0, 3)  # estimated online
             np.testing.assert_array_equal(expert.disturbance_mps2, np.zeros(3))
             np.testing.assert_array_equal(view, obs)
     assert len(delays) > 1  # the draws differ, and the privileged teacher followed them

@@ -98,20 +98,17 @@ class Teacher:
     predicts over the episode's drawn action delay, and its disturbance estimate starts
     at the drawn drone's hover error (mass, thrust) instead of at 0, so the labels are
     what the expert would do knowing the drone it flies. Without, every episode gets the
-    expert built for the env's nominal delay, estimating from 0 (the deployed expert).
+    deployed expert: the env's nominal delay (estimated online within the env's delay
+    range, if it draws one), its disturbance estimate from 0.
 
-    :param build: the expert for an action delay (control steps); built on first use and
-        kept (one OCP: the solver is compiled once).
-    :param nominal_delay_steps: the env's nominal delay.
+    :param build: the expert told an action delay (control steps), or, given None, the
+        deployed one; built on first use and kept (one OCP: the solver is compiled once).
     :param privileged: see above.
     """
 
-    def __init__(
-        self, build: Callable[[int], Any], nominal_delay_steps: int, privileged: bool
-    ) -> None:
+    def __init__(self, build: Callable[[int | None], Any], privileged: bool) -> None:
         self._build = build
-        self._experts: dict[int, Any] = {}
-        self.nominal_delay_steps = int(nominal_delay_steps)
+        self._experts: dict[int | None, Any] = {}
         self.privileged = bool(privileged)
 
     def start_episode(self, env: Any) -> Any:
@@ -120,7 +117,7 @@ class Teacher:
         from cf_overtake.policies.base import ScenarioAware
 
         conditions = env.unwrapped.conditions
-        delay = conditions.action_delay_steps if self.privileged else self.nominal_delay_steps
+        delay = conditions.action_delay_steps if self.privileged else None
         if delay not in self._experts:
             self._experts[delay] = self._build(delay)
         expert = self._experts[delay]
@@ -232,15 +229,16 @@ def make_expert(config: DistillConfig, action_delay_steps: int | None = None) ->
     if config.label_velocity_bound_mps is not None:
         params = replace(expert.env.params, velocity_bound_mps=config.label_velocity_bound_mps)
         env = replace(env, params=params)
-    if action_delay_steps is not None:
-        env = replace(env, action_delay_steps=int(action_delay_steps))
+    if action_delay_steps is not None:  # told the delay: nothing to estimate
+        env = replace(
+            env, action_delay_steps=int(action_delay_steps), action_delay_range_steps=None
+        )
     return iterated_expert(expert, config.label_iterations, env, **changes)
 
 
 def make_teacher(config: DistillConfig) -> Teacher:
     """The run's :class:`Teacher` (privileged if ``config.privileged_teacher``)."""
-    nominal = int(config.env_options.get("action_delay_steps", 0))
-    return Teacher(partial(make_expert, config), nominal, config.privileged_teacher)
+    return Teacher(partial(make_expert, config), config.privileged_teacher)
 
 
 def _build_worker(

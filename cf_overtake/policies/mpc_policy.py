@@ -57,6 +57,17 @@ from cf_overtake.policies.base import PolicyDiagnostics
 
 __all__ = ["MPCPolicy", "ObstaclePrediction", "EnvSpec", "load_mpc_policy"]
 
+_DELAY_EMA = 0.2
+"""Per-step weight of the newest residual in the delay estimate (-): ~5 steps."""
+_DELAY_RESIDUAL_WEIGHTS = {
+    # zeta: p, q, body v, body rates; a rotor speed acts on the rates within one step
+    ModelName.ROTOR: np.r_[np.zeros(7), np.full(3, 10.0), np.ones(3)],
+    # (p, v world, roll, pitch, yaw): a setpoint acts on roll and pitch within one step
+    ModelName.ATTITUDE: np.r_[np.zeros(3), np.full(3, 10.0), np.full(3, 10.0)],
+}
+"""What the delay estimate compares (per unit of the model's state): the states the
+last control moved within the step, velocity weighted 10 per m/s."""
+
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -67,6 +78,10 @@ class EnvSpec:
     :param action_delay_steps: tau_t in control steps.
     :param observation_delay_steps: tau_r in control steps.
     :param params: the nominal drone (the model; the env may randomise its own).
+    :param action_delay_range_steps: (low, high) when the env draws its action delay
+        per episode from that range (control steps): the policy then estimates the
+        episode's delay online within it (:class:`MPCPolicy`); None: the delay is
+        ``action_delay_steps``.
     """
 
     control: ControlMode = ControlMode.ROTOR_SPEEDS
@@ -74,6 +89,7 @@ class EnvSpec:
     action_delay_steps: int = 0
     observation_delay_steps: int = 0
     params: CrazyflieParams = DEFAULT_PARAMS
+    action_delay_range_steps: tuple[int, int] | None = None
 
     @classmethod
     def from_env_config(cls, env_config: Mapping[str, Any] | None) -> EnvSpec:
@@ -83,16 +99,21 @@ class EnvSpec:
         :raises SettingsError: a key that is not a ``CfOvertakeEnv`` keyword argument
             (a typo such as ``action_delay_step`` would plan for no delay).
         """
+        from cf_overtake.envs.realism import DelayRange
         from cf_overtake.policies.env_config import check_env_config
 
         check_env_config(env_config, "MPC env config")
         cfg = env_config or {}
+        delay_range = DelayRange.coerce(cfg.get("action_delay_range_steps"))
         return cls(
             control=ControlMode(cfg.get("control", ControlMode.ROTOR_SPEEDS)),
             control_dt_s=float(cfg.get("control_dt_s", 0.02)),
             action_delay_steps=int(cfg.get("action_delay_steps", 0)),
             observation_delay_steps=int(cfg.get("observation_delay_steps", 0)),
             params=cfg.get("params", DEFAULT_PARAMS),
+            action_delay_range_steps=(
+                None if delay_range is None else (delay_range.low, delay_range.high)
+            ),
         )
 
 
@@ -137,10 +158,13 @@ class MPCPolicy:
         self.mpc = MPC(self.config, self.env.params)
         self._problem = self.mpc.problem
         self._model_step = self._problem.dynamics  # F(x, du, d), the plan's own model
-        self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
-        # Rotor speeds sent, oldest first: [0] acted between the previous observation and
-        # this one; [1:] act between this observation and the coming action.
-        self._sent: deque[np.ndarray] = deque(maxlen=self._n_pending + 1)
+        self._delay_range = self.env.action_delay_range_steps
+        longest = self._delay_range[1] if self._delay_range else self.env.action_delay_steps
+        self._delay_steps = self.env.action_delay_steps  # the estimate, with a range
+        self._delay_cost = np.zeros(longest + 1)
+        # Controls sent, oldest first: the last n_pending act between this observation
+        # and the coming action, the one before them acted over the last step.
+        self._sent: deque[np.ndarray] = deque(maxlen=longest + self.env.observation_delay_steps + 1)
         self._prev_state: np.ndarray | None = None
         self.disturbance_mps2 = np.zeros(3)
         self._scenario: Scenario | None = None
@@ -154,8 +178,13 @@ class MPCPolicy:
         self.mpc.reset()
         hover = self._problem.to_physical(np.zeros(4))
         self._sent.clear()
-        for _ in range(self._n_pending + 1):
+        for _ in range(self._sent.maxlen or 1):
             self._sent.append(hover)
+        self._delay_steps = self.env.action_delay_steps
+        if self._delay_range is not None:
+            low, high = self._delay_range
+            self._delay_steps = min(max(self._delay_steps, low), high)
+        self._delay_cost[:] = 0.0
         self._prev_state = None
         self.disturbance_mps2 = np.zeros(3)
         self._steps = 0
@@ -183,6 +212,17 @@ class MPCPolicy:
     def diagnostics(self) -> PolicyDiagnostics:
         """Compute time, status and plan of the last action."""
         return self._diag
+
+    @property
+    def action_delay_steps(self) -> int:
+        """The action delay the policy compensates (control steps): the env's, or, when
+        the env draws it from a range, the current estimate."""
+        return self._delay_steps
+
+    @property
+    def _n_pending(self) -> int:
+        """Controls sent that act after this observation: action + observation delay."""
+        return self._delay_steps + self.env.observation_delay_steps
 
     def record_applied(self, action: np.ndarray) -> None:
         """``action`` (normalised, in the env's action space), not this policy's own,
@@ -216,6 +256,7 @@ class MPCPolicy:
         full = parts["ego_state"]
         full[QUAT] = quat.normalize(full[QUAT])
         measured = full if self._problem.is_rotor else attitude_state_from_full(full)
+        self._update_delay(measured)
         self._update_disturbance(measured)
         state = self._predict_state(measured)
         obstacle = self._predict_obstacle(parts["obstacle_pos"], parts["obstacle_vel"])
@@ -234,6 +275,7 @@ class MPCPolicy:
                 "solve_ms": sol.solve_ms,
                 "message": sol.message,
                 "disturbance_mps2": self.disturbance_mps2.copy(),
+                "action_delay_steps": self._delay_steps,
                 "model": self._problem.model.value,
                 "plan_controls_physical": sol.controls,
                 "obstacle_plan_m": obstacle,
@@ -257,18 +299,40 @@ class MPCPolicy:
         prev, self._prev_state = self._prev_state, measured
         if prev is None or self.disturbance_gain == 0.0:
             return
-        predicted = self._step_model(prev, self._sent[0])
+        predicted = self._step_model(prev, self._sent[-1 - self._n_pending])
         residual = self._world_velocity(measured) - self._world_velocity(predicted)
         d = self.disturbance_mps2 + self.disturbance_gain * residual / self.env.control_dt_s
         lim = self.disturbance_limit_mps2
         self.disturbance_mps2 = np.clip(d, -lim, lim)
+
+    def _update_delay(self, measured: np.ndarray) -> None:
+        """The action delay of this episode, when the env draws it from a range: for each
+        delay d of the range, how well the model under the control that d implies for the
+        last step predicted ``measured`` (the response to the controls: rates and
+        velocity for the rotor model, attitude and velocity for the attitude model),
+        averaged over ~5 steps (EMA 0.2); the estimate moves to the best d when it
+        predicts strictly better (while the controls sent are all equal, as in a hover,
+        no d does: the estimate stays)."""
+        prev = self._prev_state
+        if self._delay_range is None or prev is None:
+            return
+        low, high = self._delay_range
+        lag = self.env.observation_delay_steps
+        weights = _DELAY_RESIDUAL_WEIGHTS[self._problem.model]
+        for d in range(low, high + 1):
+            predicted = self._step_model(prev, self._sent[-1 - (d + lag)])
+            error = weights * (measured - predicted)
+            self._delay_cost[d] += _DELAY_EMA * (float(error @ error) - self._delay_cost[d])
+        best = low + int(np.argmin(self._delay_cost[low : high + 1]))
+        if self._delay_cost[best] < self._delay_cost[self._delay_steps]:  # ties: keep
+            self._delay_steps = best
 
     def _predict_state(self, state: np.ndarray) -> np.ndarray:
         """zeta at the time the coming action takes effect (delay compensation)."""
         if not (self.compensate_delay and self._n_pending):
             return state
         x = state
-        for u in list(self._sent)[1:]:
+        for u in list(self._sent)[len(self._sent) - self._n_pending :]:
             x = self._step_model(x, u)
         if self._problem.is_rotor:
             x[QUAT] = quat.normalize(x[QUAT])

@@ -266,9 +266,12 @@ class SafetyFilter:
         self.predictor: StatePredictor = predictor_for(
             self.env.control, params, self.env.control_dt_s
         )
-        self._n_pending = self.env.action_delay_steps + self.env.observation_delay_steps
+        delay_range = self.env.action_delay_range_steps
+        longest = delay_range[1] if delay_range else self.env.action_delay_steps
+        self._longest_pending = longest + self.env.observation_delay_steps
         self._hover_action = np.asarray(self.predictor.hover_action, dtype=np.float32)
-        self._sent: deque[np.ndarray] = deque(maxlen=max(self._n_pending, 1))
+        # the actions sent, the last n_pending of them still to act (oldest first)
+        self._sent: deque[np.ndarray] = deque(maxlen=max(self._longest_pending, 1))
         self._memory = ObservationHistory(self._history_steps)
         self._expert_wants_scenario = isinstance(expert, ScenarioAware)
         self.monitor_config = monitor_config(monitor)
@@ -295,7 +298,7 @@ class SafetyFilter:
         self.expert.reset()
         self._memory.reset()
         self._sent.clear()
-        for _ in range(self._n_pending):
+        for _ in range(self._longest_pending):
             self._sent.append(self._hover_action)
         if self.monitor is not None:
             self.monitor.reset()
@@ -352,7 +355,7 @@ class SafetyFilter:
             action = expert_action
             self.interventions += 1
             self.interventions_by_reason[reason] += 1
-        if self._n_pending:
+        if self._longest_pending:
             self._sent.append(np.asarray(action, dtype=np.float32))
         self.steps += 1
         status = "ok" if safe else "filtered"
@@ -385,6 +388,14 @@ class SafetyFilter:
                 **self.monitor.scores}  # fmt: skip
 
     # ------------------------------------------------------------------ prediction
+    @property
+    def _n_pending(self) -> int:
+        """Actions sent that act after this observation: the action delay (the expert's
+        estimate when the env draws it from a range, :class:`MPCPolicy`) plus the
+        observation delay."""
+        delay = getattr(self.expert, "action_delay_steps", self.env.action_delay_steps)
+        return min(int(delay) + self.env.observation_delay_steps, self._longest_pending)
+
     def check(self, obs: np.ndarray, candidate: np.ndarray) -> tuple[float, bool]:
         """Predict the candidate's consequences: (min predicted separation (m), safe?).
 
@@ -403,7 +414,9 @@ class SafetyFilter:
         x = pred.start(parts["ego_state"])
         target = parts["target"]
         p_obst, v_obst = parts["obstacle_pos"], parts["obstacle_vel"]
-        queue = deque(np.asarray(a, dtype=np.float64) for a in self._sent)
+        n_pending = self._n_pending
+        sent = list(self._sent)[len(self._sent) - n_pending :] if n_pending else []
+        queue = deque(np.asarray(a, dtype=np.float64) for a in sent)
         queue.append(a0)
         memory = (
             self._memory.copy()
@@ -412,7 +425,7 @@ class SafetyFilter:
         )
         dt = self.env.control_dt_s
         min_sep = math.inf
-        for k in range(1, self._n_pending + self.horizon_steps + 1):
+        for k in range(1, n_pending + self.horizon_steps + 1):
             a = queue.popleft()
             if not _finite(a):
                 self._violation = Violation.NOT_FINITE
