@@ -37,19 +37,20 @@ def test_a_range_that_is_not_one_is_refused_naming_the_option(bad: object) -> No
 @pytest.mark.parametrize("true_delay", [0, 3])
 def test_estimate_finds_the_episode_delay(control: str, true_delay: int) -> None:
     """The env's delay is fixed at 0 or 3 steps, the policy starts from the nominal 1:
-    after the take-off's first steps the estimate is the true delay and stays so."""
+    after the take-off's first steps the estimate is the true delay and stays so to the
+    end, the hold at the target included (where the controls barely change)."""
     env = gym.make("CfOvertake-v0", scenario="seed", control=control, action_delay_steps=true_delay)
     policy = MPCPolicy(env=_spec(control))
     obs, _ = env.reset(seed=1)
     policy.reset()
     assert policy.action_delay_steps == 1  # the nominal delay until it has evidence
-    estimates = []
-    for _ in range(40):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
+    estimates, terminated, truncated, info = [], False, False, {}
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
         estimates.append(policy.action_delay_steps)
         assert policy.diagnostics.extra["action_delay_steps"] == estimates[-1]
-        assert not (terminated or truncated)
-    assert estimates[10:] == [true_delay] * 30, estimates
+    assert info["is_success"]
+    assert estimates[10:] == [true_delay] * (len(estimates) - 10), estimates
     env.close()
 
 
@@ -93,3 +94,31 @@ def test_filter_predicts_with_the_expert_estimate() -> None:
     assert filtered.interventions == 0  # the student flew: the expert only watched
     assert expert.action_delay_steps == 3 and filtered._n_pending == 3
     env.close()
+
+
+def test_report_refuses_what_it_cannot_measure() -> None:
+    from cf_overtake.delay_estimate import delay_estimate_report
+
+    with pytest.raises(ValueError, match="delay_range"):
+        delay_estimate_report(delays=(4,))
+    with pytest.raises(ValueError, match="episodes"):
+        delay_estimate_report(episodes=0)
+
+
+def test_report_cli_measures_and_writes_json(tmp_path, capsys) -> None:
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parent.parent / "scripts" / "delay_estimate.py"
+    spec = importlib.util.spec_from_file_location("delay_estimate_cli", path)
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    assert cli.main(["--episodes", "0"]) == 2
+    out = tmp_path / "d.json"
+    assert cli.main(["--episodes", "1", "--seed", "5001", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["delays"]
+    assert set(rows) == {"0", "1", "2", "3"}
+    for row in rows.values():
+        assert row["correct_share_mean"] >= 0.95 and row["success_rate"] == 1.0
+    assert "settled after" in capsys.readouterr().out

@@ -57,8 +57,12 @@ from cf_overtake.policies.base import PolicyDiagnostics
 
 __all__ = ["MPCPolicy", "ObstaclePrediction", "EnvSpec", "load_mpc_policy"]
 
-_DELAY_EMA = 0.2
-"""Per-step weight of the newest residual in the delay estimate (-): ~5 steps."""
+_DELAY_EMA = 0.02
+"""Per-step weight of the newest residual in the delay estimate (-): ~50 informative
+steps, 1 s at 50 Hz (0.2, ~5 steps, let the estimator noise flip it at the target)."""
+_DELAY_MIN_SPREAD = 1e-4
+"""Least squared difference between the candidate delays' weighted predictions for a
+step to count as evidence (a velocity of 1 mm/s or an angle of 1 mrad, weighted 10)."""
 _DELAY_RESIDUAL_WEIGHTS = {
     # zeta: p, q, body v, body rates; a rotor speed acts on the rates within one step
     ModelName.ROTOR: np.r_[np.zeros(7), np.full(3, 10.0), np.ones(3)],
@@ -310,19 +314,28 @@ class MPCPolicy:
         delay d of the range, how well the model under the control that d implies for the
         last step predicted ``measured`` (the response to the controls: rates and
         velocity for the rotor model, attitude and velocity for the attitude model),
-        averaged over ~5 steps (EMA 0.2); the estimate moves to the best d when it
-        predicts strictly better (while the controls sent are all equal, as in a hover,
-        no d does: the estimate stays)."""
+        averaged over ~50 informative steps (EMA 0.02); the estimate moves to the best d
+        when it predicts strictly better. A step is informative when the delays' own
+        predictions differ by more than :data:`_DELAY_MIN_SPREAD`: while the controls
+        sent barely change (a hover, the hold at the target) the model's small errors
+        would otherwise decide, so the evidence of the last manoeuvre is kept."""
         prev = self._prev_state
         if self._delay_range is None or prev is None:
             return
         low, high = self._delay_range
         lag = self.env.observation_delay_steps
         weights = _DELAY_RESIDUAL_WEIGHTS[self._problem.model]
-        for d in range(low, high + 1):
-            predicted = self._step_model(prev, self._sent[-1 - (d + lag)])
-            error = weights * (measured - predicted)
-            self._delay_cost[d] += _DELAY_EMA * (float(error @ error) - self._delay_cost[d])
+        predicted = [
+            weights * self._step_model(prev, self._sent[-1 - (d + lag)])
+            for d in range(low, high + 1)
+        ]
+        spread = max(float(np.sum((p - predicted[0]) ** 2)) for p in predicted)
+        if spread < _DELAY_MIN_SPREAD:
+            return
+        target = weights * measured
+        for d, p in zip(range(low, high + 1), predicted, strict=True):
+            error = float(np.sum((target - p) ** 2))
+            self._delay_cost[d] += _DELAY_EMA * (error - self._delay_cost[d])
         best = low + int(np.argmin(self._delay_cost[low : high + 1]))
         if self._delay_cost[best] < self._delay_cost[self._delay_steps]:  # ties: keep
             self._delay_steps = best
