@@ -46,3 +46,29 @@ def test_teacher_knows_the_episode_only_when_privileged(privileged: bool) -> Non
             np.testing.assert_array_equal(expert.disturbance_mps2, np.zeros(3))
             np.testing.assert_array_equal(view, obs)
     assert len(delays) > 1  # the draws differ, and the privileged teacher followed them
+
+
+@pytest.mark.parametrize(("weight", "expected"), [(0.0, 0.0), (500.0, 500.0), (None, None)])
+def test_label_attitude_change_weight_reaches_the_labelling_expert(
+    weight: float | None, expected: float | None
+) -> None:
+    """The teacher's roll/pitch change cost: the run's weight, or None: the expert's own."""
+    from dataclasses import replace
+
+    from cf_overtake.distill.rollouts import make_expert
+    from cf_overtake.policies import load_policy
+
+    config = replace(
+        _config(True),
+        env_options={**OPTIONS, "control": "attitude"},
+        label_attitude_change_weight=weight,
+    )
+    own = load_policy("mpc", {"control": "attitude"}).config.attitude_change_r_diag
+    s = make_expert(config, 1).config.attitude_change_r_diag
+    assert s == (own if expected is None else (expected, expected, *own[2:]))
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf")])
+def test_label_attitude_change_weight_must_be_a_weight(bad: float) -> None:
+    with pytest.raises(ValueError, match="label_attitude_change_weight"):
+        DistillConfig(label_attitude_change_weight=bad)

@@ -105,6 +105,7 @@ def base_card(config: DistillConfig, network: StudentNetwork, student_file: str)
             "safety_margin_m": config.label_safety_margin_m, "slack_l1": config.label_slack_l1,
             "velocity_bound_mps": config.label_velocity_bound_mps,
             "rate_weight": config.label_rate_weight,
+            "attitude_change_weight": config.label_attitude_change_weight,
             "note": "the expert's OCP with these changes labels the states (None: the "
                     "expert's value); see DistillConfig and cf_overtake.policies.iterated_mpc",
         },

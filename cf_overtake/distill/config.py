@@ -99,6 +99,14 @@ class DistillConfig:
     """Teacher: Q weight of the body rates (rotor-speed model only); None: the report's
     1e-5. The expert brakes at the target with up to ~0.45 rad/s; with 1.0 ~0.24: a
     student's small errors in that manoeuvre then stay small (it tumbled otherwise)."""
+    label_attitude_change_weight: float | None = 0.0
+    """Teacher: weight S of the cost on the change of the roll and pitch setpoints
+    (attitude model only; ``attitude_change_r_diag`` of the expert's OCP, docs/mpc.md §5);
+    None: the expert's own (agents/mpc_expert.toml: 3e4). With 3e4 the labels change so
+    little from the control in flight that the student learns to copy its last action
+    and hovers short of the target (a robust attitude run: validation success 28-39 % at
+    iterations 7-9, 68 % time-outs, where the run labelled with 0 reached 80-82 %); keep
+    setpoints smooth with ``action_change_weight`` instead."""
     seed_base: int = 1_000_000
     """Rollout seeds are seed_base + 10000 * iteration + episode (kept off eval_seed's)."""
     seed: int = 0
@@ -202,8 +210,10 @@ class DistillConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
-        for name in ("proximity_weight", "action_change_weight"):
+        for name in ("proximity_weight", "action_change_weight", "label_attitude_change_weight"):
             value = getattr(self, name)
+            if value is None and name == "label_attitude_change_weight":
+                continue
             if not (isinstance(value, int | float) and not isinstance(value, bool)
                     and math.isfinite(value) and value >= 0):  # fmt: skip
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -308,8 +318,9 @@ class DistillConfig:
 DATA_FIELDS = (
     "scenarios", "env_options", "rollout_env_overrides", "max_episode_steps", "expert",
     "label_iterations", "label_horizon", "label_safety_margin_m", "label_slack_l1",
-    "label_velocity_bound_mps", "label_rate_weight", "seed_base", "features", "net_arch",
-    "log_std_init", "previous_action_input", "privileged_teacher", "history_steps",
+    "label_velocity_bound_mps", "label_rate_weight", "label_attitude_change_weight",
+    "seed_base", "features", "net_arch", "log_std_init", "previous_action_input",
+    "privileged_teacher", "history_steps",
 )  # fmt: skip
 """Fields a resumed run must keep (they shaped the dataset or the saved network)."""
 

@@ -225,6 +225,10 @@ def make_expert(config: DistillConfig, action_delay_steps: int | None = None) ->
         q = list(expert.config.q_diag)
         q[RATE] = [float(config.label_rate_weight)] * 3
         changes["q_diag"] = tuple(q)
+    if (config.label_attitude_change_weight is not None
+            and expert.config.model == ModelName.ATTITUDE):  # fmt: skip
+        s = float(config.label_attitude_change_weight)
+        changes["attitude_change_r_diag"] = (s, s, *expert.config.attitude_change_r_diag[2:])
     env = expert.env
     if config.label_velocity_bound_mps is not None:
         params = replace(expert.env.params, velocity_bound_mps=config.label_velocity_bound_mps)
