@@ -18,9 +18,11 @@ real_flight    delay drawn from 0-3 steps per episode, mass ±20 %, estimator
                noise 0.002 on every component (m, rad, m/s, rad/s)
 ============== ==============================================================
 
-The policy is told only the nominal delay (``action_delay_steps``): in the fixed-delay
-conditions that is the true one (the MPC compensates it), in ``real_flight`` it is one
-step whatever the episode drew.
+The policy is made for the condition's env options: in the fixed-delay conditions the
+nominal delay (``action_delay_steps``) is the true one (the MPC compensates it); in
+``real_flight`` it is one step whatever the episode drew, and the MPC (alone or as the
+safety filter's expert) estimates the drawn delay online within the range it is given
+(docs/mpc.md §7); a student infers it from its history.
 """
 
 from __future__ import annotations
