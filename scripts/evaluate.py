@@ -146,6 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--filter", action="store_true", help="student: MPC safety filter")
     p.add_argument(
+        "--max-tilt-step", type=float, default=None, metavar="DEG",
+        help="attitude mode: roll / pitch setpoints move at most DEG per step",
+    )  # fmt: skip
+    p.add_argument(
         "--trust-pickled-student",
         action="store_true",
         help="also load SB3 student zips without cf-overtake's JSON description, with "
@@ -181,6 +185,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202
         policy_options["obstacle_prediction"] = "privileged"
     if args.filter:
         policy_options["safety_filter"] = True
+    if args.max_tilt_step is not None:
+        policy_options["max_tilt_step_deg"] = args.max_tilt_step
     if args.trust_pickled_student:
         policy_options["trust_pickle"] = True
     return EvalConfig(

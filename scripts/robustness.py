@@ -43,12 +43,18 @@ def main(argv: list[str] | None = None) -> int:
         "--filter", action="store_true", help="wrap a student in the MPC safety filter and monitor"
     )
     parser.add_argument(
+        "--max-tilt-step", type=float, default=None, metavar="DEG",
+        help="attitude mode: roll / pitch setpoints move at most DEG per step",
+    )  # fmt: skip
+    parser.add_argument(
         "--json", default=None, type=output_file(".json"), help="write the figures here"
     )
     args = parser.parse_args(argv)  # fmt: skip
     if args.episodes < 1 or args.seed < 0 or (args.workers is not None and args.workers < 1):
         parser.error("--episodes and --workers must be >= 1, --seed >= 0")
     options = {"safety_filter": True} if args.filter else {}
+    if args.max_tilt_step is not None:
+        options["max_tilt_step_deg"] = args.max_tilt_step
     try:
         result = evaluate_conditions(
             args.policy, scenario=args.scenario, episodes=args.episodes, seed=args.seed,

@@ -263,7 +263,7 @@ def test_fly_path_gives_the_attitude_mpc_its_noise_tolerant_weights() -> None:
         app._load_policy(FlyArgs(sim=True, fast=True), config)
     assert seen["env_config"]["control"] == "attitude"
     assert seen["name"] == app.fly_mpc_settings() == ROOT / "agents" / "mpc_fly.toml"
-    assert seen["overrides"] == {}
+    assert seen["overrides"] == {"max_tilt_step_deg": config.max_tilt_step_deg}  # attitude
     assert seen["trust_pickle"] is False  # a student file is not unpickled unless asked
     with patch("cf_overtake.policies.load_policy", side_effect=load_policy):
         app._load_policy(FlyArgs(sim=True, fast=True, policy="agents/x.toml"), config)
@@ -348,7 +348,8 @@ def test_nn_asks_the_loader_for_the_attitude_env_when_the_attitude_student_is_sh
         patch("cf_overtake.policies.load_policy", side_effect=load_policy),
     ):
         app._load_policy(FlyArgs(sim=True, fast=True, policy="nn"), config)
-    assert seen["overrides"] == {}
+    limit = {"max_tilt_step_deg": config.max_tilt_step_deg}  # for attitude setpoints only
+    assert seen["overrides"] == (limit if shipped else {})
     if shipped:
         assert seen["env_config"]["control"] == "attitude"
     else:
@@ -360,6 +361,7 @@ def test_fly_sim_fast_flies_the_shipped_attitude_student_on_its_own_setpoints(
     tmp_path: Path,
 ) -> None:
     from cf_overtake.policies.student import StudentPolicy
+    from cf_overtake.policies.tilt_step_limit import TiltStepLimit
 
     loaded: list[object] = []
     real_load = app._load_policy
@@ -372,7 +374,9 @@ def test_fly_sim_fast_flies_the_shipped_attitude_student_on_its_own_setpoints(
     args = FlyArgs(sim=True, fast=True, live=False, policy="nn", json_path=str(out))
     with patch.object(app, "_load_policy", side_effect=load_and_keep):
         assert app.main(args) == 0
-    (policy,) = loaded  # agents/student_attitude.zip through the real loader
+    (limited,) = loaded  # agents/student_attitude.zip through the real loader
+    assert isinstance(limited, TiltStepLimit)  # within FlightConfig.max_tilt_step_deg
+    policy = limited.policy
     assert isinstance(policy, StudentPolicy) and policy.control == "attitude"
     summary = json.loads(out.read_text())
     assert summary["control"] == "attitude" and summary["outcome"] == "landed"

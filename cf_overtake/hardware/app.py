@@ -71,6 +71,7 @@ def _flight_config(args: FlyArgs) -> FlightConfig:
     return FlightConfig(
         control=args.control or str(ControlMode.ROTOR_SPEEDS),
         policy_timeout_s=args.policy_timeout_s,
+        max_tilt_step_deg=args.max_tilt_step_deg,
         dry_run=args.dry_run,
         threaded_policy=not (args.sim and args.fast),
     )

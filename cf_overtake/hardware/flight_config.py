@@ -54,6 +54,13 @@ class FlightConfig:
         0.072 m of the obstacle in ``overtake``; with it, 0.146 m. Not given to
         rotor-speed policies: what they would predict with (rotor speeds) is not what
         the drone's PID applies.
+    :param max_tilt_step_deg: attitude mode: roll and pitch setpoints move at most this
+        far per control step from the ones sent before (deg; level at the hand-over),
+        for any policy (:class:`~cf_overtake.policies.tilt_step_limit.TiltStepLimit`);
+        None: as the policy asks. A student that learned the expert's jump from hover to
+        its 20° tilt bound sends it in one 20 ms step at the hand-over (up to 24.6° in
+        the env); within 7.5° it flew as well (docs/student.md §10). The fly path's MPC
+        moves up to ~7.6° in a step: the limit binds it on rare steps.
     :param sync_to_estimates: tick on each new estimate (else on a fixed clock).
     :param min_tick_gap: never two ticks closer than this many periods (-).
     :param max_tick_gap: tick after this many periods even without an estimate (-).
@@ -93,6 +100,7 @@ class FlightConfig:
     control: str = "attitude"
     control_dt_s: float = 0.02
     policy_delay_steps: int = 1
+    max_tilt_step_deg: float | None = 7.5
     sync_to_estimates: bool = True
     min_tick_gap: float = 0.5
     max_tick_gap: float = 1.25

@@ -14,6 +14,7 @@ from typing import Any
 from cf_overtake.cli import field_default
 from cf_overtake.envs.scenarios import SCENARIO_NAMES
 from cf_overtake.hardware.drone_config import DroneConfig
+from cf_overtake.hardware.flight_config import FlightConfig
 
 __all__ = [
     "FlyArgs",
@@ -104,6 +105,22 @@ def parse_pair(text: str) -> tuple[float, float]:
     return (x, y)
 
 
+def parse_tilt_step(text: str) -> float | None:
+    """``--max-tilt-step``: degrees per control step, or ``none`` (no limit).
+
+    :raises ValueError: neither a finite number > 0 nor ``none``.
+    """
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"--max-tilt-step takes degrees > 0 or 'none', got {text!r}")
+    return value
+
+
 def _option(
     default: Any,
     flag: str | None = None,
@@ -156,6 +173,8 @@ class FlyArgs:
     :param figures: draw the flight figure at the end.
     :param live: draw the live terminal line.
     :param policy_timeout_s: land if the target is not reached in this many seconds (s).
+    :param max_tilt_step_deg: attitude mode: roll and pitch setpoints move at most this
+        far per 20 ms step, for any policy (deg; ``none``: as the policy asks).
     :param uplink_ms: simulated uplink latency tau_t (ms).
     :param downlink_ms: simulated downlink latency tau_r (ms).
     :param packet_loss: simulated packet loss each way for a single flight (0..1).
@@ -214,6 +233,10 @@ class FlyArgs:
     figures: bool = True
     live: bool = True
     policy_timeout_s: float = _option(15.0, "--policy-timeout")
+    max_tilt_step_deg: float | None = _option(
+        field_default(FlightConfig, "max_tilt_step_deg"), "--max-tilt-step",
+        parse=parse_tilt_step, metavar="DEG|none",
+    )  # fmt: skip
     uplink_ms: float = _option(5.0, sim=True)
     downlink_ms: float = _option(10.0, sim=True)
     packet_loss: float = _option(0.0, sim=True)

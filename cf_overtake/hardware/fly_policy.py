@@ -44,7 +44,8 @@ def fly_mpc_settings() -> Path:
 
 def load_fly_policy(args: FlyArgs, config: FlightConfig) -> Policy:
     """The policy of ``args`` for a flight of ``config``: ``--policy mpc`` in attitude
-    mode flies :func:`fly_mpc_settings`, anything else is loaded as named."""
+    mode flies :func:`fly_mpc_settings`, anything else is loaded as named; in attitude
+    mode within ``config.max_tilt_step_deg`` per step."""
     from cf_overtake.policies import load_policy  # mpc, nn, paths
 
     env_config = config.env_config()
@@ -62,8 +63,13 @@ def load_fly_policy(args: FlyArgs, config: FlightConfig) -> Policy:
             env_config = replace(config, control=str(ControlMode.ATTITUDE)).env_config()
         else:
             env_config.pop("control")  # let the policy keep its own
+    limit = {}
+    if config.max_tilt_step_deg is not None and str(env_config.get("control")) == str(
+        ControlMode.ATTITUDE
+    ):
+        limit["max_tilt_step_deg"] = config.max_tilt_step_deg  # any attitude policy
     try:
-        return load_policy(name, env_config, trust_pickle=args.trust_pickled_student)
+        return load_policy(name, env_config, trust_pickle=args.trust_pickled_student, **limit)
     except (ValueError, FileNotFoundError):
         raise  # already a message for the user
     except Exception as exc:

@@ -14,6 +14,7 @@ from cf_overtake.mpc.config import SettingsError
 from cf_overtake.policies.agents import EXPERT_SETTINGS_FILE, agents_dir
 from cf_overtake.policies.base import Policy
 from cf_overtake.policies.env_config import check_env_config
+from cf_overtake.policies.tilt_step_limit import TiltStepLimit, check_max_tilt_step_deg
 
 __all__ = ["load_policy", "agents_dir", "env_config_of", "POLICY_NAMES", "FILTER_OPTIONS"]
 
@@ -171,7 +172,9 @@ def load_policy(
         file (e.g. ``obstacle_prediction="privileged"``). Student: ``plan_steps``;
         ``safety_filter=True`` wraps it in the MPC safety filter
         (:mod:`cf_overtake.policies.safety_filter`), whose expert then takes the MPC
-        options and whose arguments are ``filter_options`` (a dict).
+        options and whose arguments are ``filter_options`` (a dict). Either, in
+        attitude mode: ``max_tilt_step_deg`` moves roll and pitch setpoints at most that
+        far per step (:class:`~cf_overtake.policies.tilt_step_limit.TiltStepLimit`).
     :raises SettingsError: an unknown option, env config key or a wrong type, naming it.
     :raises FileNotFoundError: a policy file that does not exist.
     :raises ValueError: an unknown policy name, or a student file refused (the message
@@ -180,10 +183,24 @@ def load_policy(
     if not isinstance(trust_pickle, bool):
         raise SettingsError(f"trust_pickle must be true or false, got {trust_pickle!r}")
     env_config = env_config_of(env)
-    control = env_config.get("control", "rotor_speeds")
-    path = _resolve(name_or_path, str(getattr(control, "value", control)))
+    control = str(getattr(c := env_config.get("control", "rotor_speeds"), "value", c))
+    max_tilt_step = overrides.pop("max_tilt_step_deg", None)
+    if max_tilt_step is not None:
+        try:
+            max_tilt_step = check_max_tilt_step_deg(max_tilt_step)
+        except ValueError as e:
+            raise SettingsError(str(e)) from None
+        if control != "attitude":
+            raise SettingsError(
+                "max_tilt_step_deg limits roll / pitch setpoints: it needs control='attitude'"
+            )
+    path = _resolve(name_or_path, control)
     if path.suffix == ".toml":
-        return load_mpc_policy(path, env_config, **overrides)
-    if path.suffix == ".zip":
-        return _load_student(path, env_config, trust_pickle, **overrides)
-    raise ValueError(f"cannot load a policy from {path}: expected .toml (MPC) or .zip (student)")
+        policy = load_mpc_policy(path, env_config, **overrides)
+    elif path.suffix == ".zip":
+        policy = _load_student(path, env_config, trust_pickle, **overrides)
+    else:
+        raise ValueError(
+            f"cannot load a policy from {path}: expected .toml (MPC) or .zip (student)"
+        )
+    return policy if max_tilt_step is None else TiltStepLimit(policy, max_tilt_step)
