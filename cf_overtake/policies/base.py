@@ -13,6 +13,7 @@ __all__ = [
     "PolicyDiagnostics",
     "ScenarioAware",
     "RecordsApplied",
+    "EstimatesDelay",
     "ShadowExpert",
     "Filtering",
 ]
@@ -69,6 +70,16 @@ class ScenarioAware(Protocol):
 
     def set_scenario(self, scenario: Any) -> None:
         """The scenario of the coming episode."""
+
+
+@runtime_checkable
+class EstimatesDelay(Protocol):
+    """A policy that knows the action delay it compensates, which it may estimate
+    online (the MPC, when the env draws the delay from a range)."""
+
+    @property
+    def action_delay_steps(self) -> int:
+        """The action delay compensated now (control steps)."""
 
 
 @runtime_checkable

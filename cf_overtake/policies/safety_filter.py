@@ -63,6 +63,7 @@ from cf_overtake.envs.actions import ControlMode
 from cf_overtake.envs.observation import OBS_SIZE, build_observation, split_observation
 from cf_overtake.mpc.config import MPCConfig
 from cf_overtake.policies.base import (
+    EstimatesDelay,
     Policy,
     PolicyDiagnostics,
     RecordsApplied,
@@ -274,6 +275,7 @@ class SafetyFilter:
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._longest_pending, 1))
         self._memory = ObservationHistory(self._history_steps)
         self._expert_wants_scenario = isinstance(expert, ScenarioAware)
+        self._expert_estimates_delay = isinstance(expert, EstimatesDelay)
         self.monitor_config = monitor_config(monitor)
         self.monitor: StudentMonitor | None = None
         if self.monitor_config is not None:
@@ -393,7 +395,11 @@ class SafetyFilter:
         """Actions sent that act after this observation: the action delay (the expert's
         estimate when the env draws it from a range, :class:`MPCPolicy`) plus the
         observation delay."""
-        delay = getattr(self.expert, "action_delay_steps", self.env.action_delay_steps)
+        delay = (
+            self.expert.action_delay_steps
+            if self._expert_estimates_delay
+            else self.env.action_delay_steps
+        )
         return min(int(delay) + self.env.observation_delay_steps, self._longest_pending)
 
     def check(self, obs: np.ndarray, candidate: np.ndarray) -> tuple[float, bool]:
