@@ -116,3 +116,10 @@ def test_fly_flag_sets_the_flight_limit_or_turns_it_off() -> None:
     default = FlightConfig().max_tilt_step_deg
     assert app._flight_config(FlyArgs(sim=True)).max_tilt_step_deg == default
     assert app._flight_config(FlyArgs(sim=True, max_tilt_step_deg=None)).max_tilt_step_deg is None
+
+
+def test_onboard_flights_refuse_a_host_side_limit() -> None:
+    from cf_overtake.hardware.fly_args import FlyArgs, check_args
+
+    with pytest.raises(ValueError, match="--max-tilt-step"):
+        check_args(FlyArgs(sim=True, onboard=True, policy="nn", max_tilt_step_deg=3.0))

@@ -365,6 +365,9 @@ def _check_onboard(args: FlyArgs) -> None:
         (bool(args.faults), "--faults (the fault campaign flies the host's policy on the "
                             "fast simulated link; fly one --onboard flight with "
                             "--link-drop-at S instead)"),
+        (args.max_tilt_step_deg != field_default(FlyArgs, "max_tilt_step_deg"),
+         "--max-tilt-step (the host limits the setpoints of the policies it flies; the "
+         "app sends its own)"),
     )  # fmt: skip
     for refuse, what in refused:
         if refuse:
