@@ -260,8 +260,11 @@ class MPCPolicy:
         full = parts["ego_state"]
         full[QUAT] = quat.normalize(full[QUAT])
         measured = full if self._problem.is_rotor else attitude_state_from_full(full)
-        self._update_delay(measured)
-        self._update_disturbance(measured)
+        prev, self._prev_state = self._prev_state, measured
+        if prev is not None:
+            predicted = self._predict_last_step(prev)
+            self._update_delay(measured, predicted)
+            self._update_disturbance(measured, predicted)
         state = self._predict_state(measured)
         obstacle = self._predict_obstacle(parts["obstacle_pos"], parts["obstacle_vel"])
         sol = self.mpc.solve(
@@ -298,18 +301,33 @@ class MPCPolicy:
             return quat.rotate(quat.normalize(x[QUAT]), x[VEL])
         return x[ATT_VEL]
 
-    def _update_disturbance(self, measured: np.ndarray) -> None:
-        """d <- d + gain * (world-velocity residual of the last step) / dt, bounded."""
-        prev, self._prev_state = self._prev_state, measured
-        if prev is None or self.disturbance_gain == 0.0:
+    def _predict_last_step(self, prev: np.ndarray) -> dict[int, np.ndarray]:
+        """The model's state now from ``prev`` (the last measured) under the control that
+        acted over the last step, for each action delay in question (control steps): the
+        env's range when the delay is estimated, else the one compensated; none when
+        neither the delay nor the disturbance is estimated."""
+        if self._delay_range is not None:
+            delays = range(self._delay_range[0], self._delay_range[1] + 1)
+        elif self.disturbance_gain != 0.0:
+            delays = range(self._delay_steps, self._delay_steps + 1)
+        else:
+            return {}
+        lag = self.env.observation_delay_steps
+        return {d: self._step_model(prev, self._sent[-1 - (d + lag)]) for d in delays}
+
+    def _update_disturbance(self, measured: np.ndarray, predicted: dict[int, np.ndarray]) -> None:
+        """d <- d + gain * (world-velocity residual of the last step) / dt, bounded; the
+        prediction is the one under the delay compensated (after this step's estimate)."""
+        if self.disturbance_gain == 0.0:
             return
-        predicted = self._step_model(prev, self._sent[-1 - self._n_pending])
-        residual = self._world_velocity(measured) - self._world_velocity(predicted)
+        residual = self._world_velocity(measured) - self._world_velocity(
+            predicted[self._delay_steps]
+        )
         d = self.disturbance_mps2 + self.disturbance_gain * residual / self.env.control_dt_s
         lim = self.disturbance_limit_mps2
         self.disturbance_mps2 = np.clip(d, -lim, lim)
 
-    def _update_delay(self, measured: np.ndarray) -> None:
+    def _update_delay(self, measured: np.ndarray, predicted: dict[int, np.ndarray]) -> None:
         """The action delay of this episode, when the env draws it from a range: for each
         delay d of the range, how well the model under the control that d implies for the
         last step predicted ``measured`` (the response to the controls: rates and
@@ -319,23 +337,19 @@ class MPCPolicy:
         predictions differ by more than :data:`_DELAY_MIN_SPREAD`: while the controls
         sent barely change (a hover, the hold at the target) the model's small errors
         would otherwise decide, so the evidence of the last manoeuvre is kept."""
-        prev = self._prev_state
-        if self._delay_range is None or prev is None:
+        if self._delay_range is None:
             return
-        low, high = self._delay_range
-        lag = self.env.observation_delay_steps
         weights = _DELAY_RESIDUAL_WEIGHTS[self._problem.model]
-        predicted = [
-            weights * self._step_model(prev, self._sent[-1 - (d + lag)])
-            for d in range(low, high + 1)
-        ]
-        spread = max(float(np.sum((p - predicted[0]) ** 2)) for p in predicted)
+        weighted = {d: weights * x for d, x in predicted.items()}
+        first = weighted[self._delay_range[0]]
+        spread = max(float(np.sum((p - first) ** 2)) for p in weighted.values())
         if spread < _DELAY_MIN_SPREAD:
             return
         target = weights * measured
-        for d, p in zip(range(low, high + 1), predicted, strict=True):
+        for d, p in weighted.items():
             error = float(np.sum((target - p) ** 2))
             self._delay_cost[d] += _DELAY_EMA * (error - self._delay_cost[d])
+        low, high = self._delay_range
         best = low + int(np.argmin(self._delay_cost[low : high + 1]))
         if self._delay_cost[best] < self._delay_cost[self._delay_steps]:  # ties: keep
             self._delay_steps = best

@@ -183,7 +183,7 @@ def load_policy(
     if not isinstance(trust_pickle, bool):
         raise SettingsError(f"trust_pickle must be true or false, got {trust_pickle!r}")
     env_config = env_config_of(env)
-    control = str(getattr(c := env_config.get("control", "rotor_speeds"), "value", c))
+    control = str(env_config.get("control", "rotor_speeds"))  # ControlMode is a StrEnum
     max_tilt_step = overrides.pop("max_tilt_step_deg", None)
     if max_tilt_step is not None:
         try:
