@@ -49,7 +49,6 @@ class TiltStepLimit:
         self._max_step = math.radians(self.max_step_deg) / MAX_TILT_RAD  # action units
         self._sent = np.zeros(2)
         self.limited_steps = 0
-        self.steps = 0
         self._diag = PolicyDiagnostics()
 
     def __getattr__(self, name: str) -> Any:
@@ -61,7 +60,7 @@ class TiltStepLimit:
         """The policy's reset; the setpoint before the first step is level."""
         self.policy.reset()
         self._sent[:] = 0.0
-        self.limited_steps = self.steps = 0
+        self.limited_steps = 0
 
     @property
     def diagnostics(self) -> PolicyDiagnostics:
@@ -83,7 +82,6 @@ class TiltStepLimit:
         action[:2] = self._sent + step
         limited = bool(np.any(action[:2] != wanted[:2]))
         self._sent = action[:2].astype(np.float64)
-        self.steps += 1
         if limited:
             self.limited_steps += 1
             if isinstance(self.policy, RecordsApplied):
